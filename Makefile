@@ -1,0 +1,27 @@
+# Two commands do all the set-up on a fresh machine:
+#   make train   creates .venv on first use, installs, trains with the default preset
+#   make test    creates .venv on first use, installs, runs the test suite
+VENV ?= .venv
+PY := $(VENV)/bin/python
+ARGS ?=
+
+$(VENV)/.installed: pyproject.toml
+	python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[dev]'
+	touch $@
+
+.PHONY: install train test lint bench
+install: $(VENV)/.installed
+
+train: $(VENV)/.installed
+	$(PY) train.py $(ARGS)
+
+test: $(VENV)/.installed
+	$(PY) -m pytest -q
+
+lint: $(VENV)/.installed
+	$(PY) -m ruff check sourceseek_jax tests benchmarks train.py
+
+bench: $(VENV)/.installed
+	$(PY) benchmarks/env_throughput.py

@@ -1,0 +1,264 @@
+"""One pure, unbatched drone world: ``reset(key)`` and ``step(state, action)``.
+
+Observation layout (``observation_layout`` returns the slices), with
+H = ``history_length``, A x E the depth ring:
+
+==========================  ===========  =======================================
+slice                       size         content
+==========================  ===========  =======================================
+``signal``                  1            heat signal now
+``signal_history``          H            the H previous signals, newest first
+``action_history``          7 H          one-hot of the last H actions, newest first
+``velocity``                3            drone velocity, world frame, m/s
+``altitude``                1            height above the ground, m
+``depth``                   A E          range to trunk or ground / max range,
+                                         azimuth-major, azimuth 0 along +x
+==========================  ===========  =======================================
+
+Nothing in it gives away the source position.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+from mujoco import mjx
+
+from sourceseek_jax.config import NUM_ACTIONS, EnvConfig
+from sourceseek_jax.forest import Forest, cast_rays, ray_directions, sample_forest, trunk_collision
+from sourceseek_jax.physics import Quadrotor
+from sourceseek_jax.reward import reward_terms
+from sourceseek_jax.sensing import heat_signal
+
+#: Unit velocity set-point of each action: +x, +y, +z, -x, -y, -z, hover (seed listing 4).
+ACTION_DIRECTIONS = np.array(
+    [[1, 0, 0], [0, 1, 0], [0, 0, 1], [-1, 0, 0], [0, -1, 0], [0, 0, -1], [0, 0, 0]], np.float32
+)
+HOVER = 6
+_SOURCE_CANDIDATES = 16
+_SOURCE_TURN_STD_RAD = 0.5
+
+METRIC_KEYS = (
+    "reward_distance",
+    "reward_goal",
+    "reward_collision",
+    "distance_m",
+    "signal",
+    "success",
+    "collision",
+    "hit_trunk",
+    "hit_ground",
+    "out_of_arena",
+    "nonfinite",
+)
+
+
+def observation_layout(config: EnvConfig) -> dict[str, slice]:
+    """Named slices of the observation vector."""
+    sizes = {
+        "signal": 1,
+        "signal_history": config.history_length,
+        "action_history": config.history_length * NUM_ACTIONS,
+        "velocity": 3,
+        "altitude": 1,
+        "depth": config.depth_azimuths * config.depth_elevations,
+    }
+    layout, start = {}, 0
+    for name, size in sizes.items():
+        layout[name] = slice(start, start + size)
+        start += size
+    return layout
+
+
+@struct.dataclass
+class EnvState:
+    """Everything one world carries between steps; task parameters live here too."""
+
+    data: mjx.Data
+    forest: Forest
+    source_pos: jax.Array  # (3,)
+    source_heading: jax.Array  # () radians, for the walking source
+    start_pos: jax.Array  # (3,)
+    signal_history: jax.Array  # (H,) newest first
+    action_history: jax.Array  # (H,) int32, -1 before the first action
+    step_count: jax.Array  # () int32
+    max_steps: jax.Array  # () int32, the truncation horizon N
+    episode_return: jax.Array  # () sum of rewards so far
+    path_length_m: jax.Array  # () distance flown so far
+    key: jax.Array
+    obs: jax.Array  # (obs_size,)
+    final_obs: jax.Array  # (obs_size,) the observation the step ended in, before any auto-reset
+    reward: jax.Array
+    terminated: jax.Array
+    truncated: jax.Array
+    metrics: dict[str, jax.Array]
+
+
+class SourceSeekEnv:
+    """The source-seeking task in one MJX drone world.
+
+    Args:
+      config: the world's settings.
+    """
+
+    def __init__(self, config: EnvConfig):
+        self.config = config
+        self.quadrotor = Quadrotor(config)
+        self.ray_directions = jnp.asarray(ray_directions(config))
+        self.action_velocities = jnp.asarray(ACTION_DIRECTIONS * config.scaling_factor_mps)
+
+    @property
+    def observation_size(self) -> int:
+        return self.config.obs_size
+
+    @property
+    def num_actions(self) -> int:
+        return NUM_ACTIONS
+
+    # ------------------------------------------------------------------
+    def _observe(self, pos, velocity, signal, signal_history, action_history, forest) -> jax.Array:
+        depth = cast_rays(pos, self.ray_directions, forest, self.config.depth_max_range_m)
+        one_hot = jax.nn.one_hot(action_history, NUM_ACTIONS).reshape(-1)  # -1 gives zeros
+        return jnp.concatenate(
+            [
+                signal[None],
+                signal_history,
+                one_hot,
+                velocity,
+                pos[2:3],
+                depth / self.config.depth_max_range_m,
+            ]
+        ).astype(jnp.float32)
+
+    def _sample_positions(self, key):
+        cfg = self.config
+        lo = -cfg.arena_size_m / 2 + cfg.spawn_margin_m
+        hi = cfg.arena_size_m / 2 - cfg.spawn_margin_m
+        k_start, k_source = jax.random.split(key)
+        start_xy = jax.random.uniform(k_start, (2,), minval=lo, maxval=hi)
+        candidates = jax.random.uniform(k_source, (_SOURCE_CANDIDATES, 2), minval=lo, maxval=hi)
+        dist = jnp.linalg.norm(candidates - start_xy, axis=-1)
+        ok = dist >= cfg.min_source_distance_m
+        # The first candidate far enough away; the farthest if none is (rare by design).
+        pick = jnp.where(jnp.any(ok), jnp.argmax(ok), jnp.argmax(dist))
+        return start_xy, candidates[pick]
+
+    def reset(self, key: jax.Array) -> EnvState:
+        """A new world: forest, start and source drawn from ``key``."""
+        cfg = self.config
+        k_pos, k_forest, k_signal, k_heading, k_next = jax.random.split(key, 5)
+        start_xy, source_xy = self._sample_positions(k_pos)
+        forest = sample_forest(k_forest, cfg, start_xy, source_xy)
+        start = jnp.concatenate([start_xy, jnp.array([cfg.start_altitude_m])])
+        source = jnp.concatenate([source_xy, jnp.array([cfg.source_height_m])])
+        sensed = heat_signal(start, source, forest, cfg, k_signal)
+        step_length = cfg.scaling_factor_mps * cfg.control_period_s
+        horizon = jnp.ceil(cfg.horizon_factor * sensed["distance_m"] / step_length)
+        history = jnp.full((cfg.history_length,), sensed["signal"])
+        no_actions = jnp.full((cfg.history_length,), -1, jnp.int32)
+        obs = self._observe(start, jnp.zeros(3), sensed["signal"], history, no_actions, forest)
+        metrics = {k: jnp.zeros((), jnp.float32) for k in METRIC_KEYS}
+        metrics["distance_m"] = sensed["distance_m"]
+        metrics["signal"] = sensed["signal"]
+        return EnvState(
+            data=self.quadrotor.init_data(start),
+            forest=forest,
+            source_pos=source,
+            source_heading=jax.random.uniform(k_heading, (), maxval=2 * jnp.pi),
+            start_pos=start,
+            signal_history=history,
+            action_history=no_actions,
+            step_count=jnp.zeros((), jnp.int32),
+            max_steps=jnp.minimum(horizon, cfg.max_episode_steps).astype(jnp.int32),
+            episode_return=jnp.zeros(()),
+            path_length_m=jnp.zeros(()),
+            key=k_next,
+            obs=obs,
+            final_obs=obs,
+            reward=jnp.zeros(()),
+            terminated=jnp.zeros((), bool),
+            truncated=jnp.zeros((), bool),
+            metrics=metrics,
+        )
+
+    def _walk_source(self, state: EnvState, key: jax.Array):
+        cfg = self.config
+        heading = state.source_heading + _SOURCE_TURN_STD_RAD * jax.random.normal(key, ())
+        move = cfg.source_speed_mps * cfg.control_period_s
+        xy = state.source_pos[:2] + move * jnp.array([jnp.cos(heading), jnp.sin(heading)])
+        bound = cfg.arena_size_m / 2 - cfg.spawn_margin_m
+        # Turn back at the edge of the spawn area.
+        outside = jnp.any(jnp.abs(xy) > bound)
+        heading = jnp.where(outside, heading + jnp.pi, heading)
+        xy = jnp.clip(xy, -bound, bound)
+        return state.source_pos.at[:2].set(xy), heading
+
+    def step(self, state: EnvState, action: jax.Array) -> EnvState:
+        """Holds the action's velocity set-point for one control period.
+
+        Args:
+          state: the world after the previous step (or reset).
+          action: () int in [0, 7).
+
+        Returns:
+          The next state, with ``reward``, ``terminated``, ``truncated`` and
+          ``metrics`` of this step.
+        """
+        cfg = self.config
+        action = jnp.asarray(action, jnp.int32)
+        k_walk, k_signal, k_next = jax.random.split(state.key, 3)
+        prev_pos = state.data.qpos[:3]
+        data = self.quadrotor.control_step(state.data, self.action_velocities[action])
+        finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
+        pos = jnp.where(finite, data.qpos[:3], prev_pos)
+        velocity = jnp.where(finite, data.qvel[:3], 0.0)
+        source_pos, source_heading = self._walk_source(state, k_walk)
+
+        half = cfg.arena_size_m / 2
+        hit_trunk = trunk_collision(prev_pos, pos, state.forest, cfg.drone_radius_m)
+        hit_ground = pos[2] < cfg.drone_radius_m
+        out_of_arena = jnp.any(jnp.abs(pos[:2]) > half) | (pos[2] > cfg.ceiling_m)
+        collided = (hit_trunk | hit_ground | out_of_arena) & finite
+        sensed = heat_signal(pos, source_pos, state.forest, cfg, k_signal)
+        reached = (sensed["distance_m"] < cfg.goal_radius_m) & finite
+        terms = reward_terms(sensed["distance_m"], reached, collided, cfg)
+        reward = jnp.where(finite, terms["total"], 0.0)
+
+        signal_history = jnp.concatenate([state.obs[0:1], state.signal_history[:-1]])
+        action_history = jnp.concatenate([action[None], state.action_history[:-1]])
+        obs = self._observe(pos, velocity, sensed["signal"], signal_history, action_history, state.forest)
+        step_count = state.step_count + 1
+        terminated = collided | reached | ~finite
+        truncated = (step_count >= state.max_steps) & ~terminated
+        metrics = {
+            "reward_distance": terms["distance"],
+            "reward_goal": terms["goal"],
+            "reward_collision": terms["collision"],
+            "distance_m": sensed["distance_m"],
+            "signal": sensed["signal"],
+            "success": (reached & ~collided).astype(jnp.float32),
+            "collision": collided.astype(jnp.float32),
+            "hit_trunk": hit_trunk.astype(jnp.float32),
+            "hit_ground": hit_ground.astype(jnp.float32),
+            "out_of_arena": out_of_arena.astype(jnp.float32),
+            "nonfinite": (~finite).astype(jnp.float32),
+        }
+        return state.replace(
+            data=jax.tree.map(lambda new, old: jnp.where(finite, new, old), data, state.data),
+            source_pos=source_pos,
+            source_heading=source_heading,
+            signal_history=signal_history,
+            action_history=action_history,
+            step_count=step_count,
+            episode_return=state.episode_return + reward,
+            path_length_m=state.path_length_m + jnp.linalg.norm(pos - prev_pos),
+            key=k_next,
+            obs=obs,
+            final_obs=obs,
+            reward=reward,
+            terminated=terminated,
+            truncated=truncated,
+            metrics=metrics,
+        )

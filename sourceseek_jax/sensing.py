@@ -1,0 +1,48 @@
+"""The heat sensor: a pure function of the drone-source geometry."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from sourceseek_jax.config import EnvConfig
+from sourceseek_jax.forest import Forest, occluding_trunks
+
+
+def signal_strength(distance_m: jax.Array, gain: float = 0.1, offset: float = 0.1) -> jax.Array:
+    """Seed eq. 4: S = 1 / (gain * d + offset).
+
+    Args:
+      distance_m: distance drone to source, any shape.
+      gain: a2 of seed eq. 5.
+      offset: the constant of eq. 4.
+
+    Returns:
+      Signal strength, same shape.
+    """
+    return 1.0 / (gain * distance_m + offset)
+
+
+def heat_signal(
+    drone_pos: jax.Array, source_pos: jax.Array, forest: Forest, config: EnvConfig, key: jax.Array
+) -> dict[str, jax.Array]:
+    """What the heat sensor reads, as named terms.
+
+    Args:
+      drone_pos: (3,) metres.
+      source_pos: (3,) metres.
+      forest: trunks that may attenuate the line of sight.
+      config: sensor settings (gain, offset, noise, attenuation).
+      key: PRNG key for the multiplicative noise.
+
+    Returns:
+      ``distance_m``, ``clean`` (eq. 4), ``occluders`` (trunks crossed) and
+      ``signal`` (what the drone observes).
+    """
+    distance = jnp.linalg.norm(drone_pos - source_pos)
+    clean = signal_strength(distance, config.signal_gain, config.signal_offset)
+    occluders = occluding_trunks(drone_pos, source_pos, forest)
+    signal = clean * jnp.power(config.los_attenuation, occluders.astype(jnp.float32))
+    noise = 1.0 + config.signal_noise_std * jax.random.normal(key, ())
+    signal = signal * jnp.maximum(noise, 0.0)
+    return {"distance_m": distance, "clean": clean, "occluders": occluders, "signal": signal}

@@ -1,0 +1,57 @@
+"""Batching and auto-reset around the pure single-world env.
+
+The world axis is the leading axis of every leaf, so sharding it over devices
+is a matter of placing the arrays (``jax.device_put`` with a named sharding):
+nothing here depends on how many devices hold the worlds.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from sourceseek_jax.env import EnvState, SourceSeekEnv
+
+
+class AutoResetVecEnv:
+    """``num_envs`` worlds stepped together; a finished world starts a new one.
+
+    A world whose step terminated or truncated is replaced, in the same step, by
+    ``env.reset`` with the world's fresh key (a new forest, start and source).
+    The returned state then holds the new episode's observation in ``obs``,
+    while ``reward``, ``terminated``, ``truncated``, ``metrics``,
+    ``episode_return`` and ``final_obs`` still describe the step that ended.
+
+    Args:
+      env: the single-world env.
+    """
+
+    def __init__(self, env: SourceSeekEnv):
+        self.env = env
+        self.num_envs = env.config.num_envs
+
+    def reset(self, keys: jax.Array) -> EnvState:
+        """Resets every world; ``keys`` has shape (num_worlds, ...)."""
+        return jax.vmap(self.env.reset)(keys)
+
+    def step(self, states: EnvState, actions: jax.Array) -> EnvState:
+        """Steps every world and resets the finished ones."""
+        stepped = jax.vmap(self.env.step)(states, actions)
+        done = stepped.terminated | stepped.truncated
+        fresh = jax.vmap(self.env.reset)(stepped.key)
+
+        def pick(new, old):
+            mask = done.reshape(done.shape + (1,) * (new.ndim - 1))
+            return jnp.where(mask, new, old)
+
+        merged = jax.tree.map(pick, fresh, stepped)
+        return merged.replace(
+            reward=stepped.reward,
+            terminated=stepped.terminated,
+            truncated=stepped.truncated,
+            metrics=stepped.metrics,
+            final_obs=stepped.final_obs,
+            episode_return=stepped.episode_return,
+            path_length_m=stepped.path_length_m,
+            step_count=stepped.step_count,
+        )

@@ -1,0 +1,96 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sourceseek_jax.config import EnvConfig
+from sourceseek_jax.forest import Forest, cast_rays, ray_directions, sample_forest, trunk_collision
+
+
+def _forest(xy, radius, height=20.0):
+    xy = jnp.asarray(xy, jnp.float32).reshape(-1, 2)
+    n = xy.shape[0]
+    return Forest(
+        xy=xy,
+        radius=jnp.broadcast_to(jnp.asarray(radius, jnp.float32), (n,)),
+        height=jnp.broadcast_to(jnp.asarray(height, jnp.float32), (n,)),
+        active=jnp.ones((n,), bool),
+    )
+
+
+def _check_forest(cfg, forest, start, source):
+    xy, r = np.asarray(forest.xy), np.asarray(forest.radius)
+    assert forest.xy.shape == (cfg.num_trees, 2)
+    assert bool(np.all(forest.active)), "every requested trunk fits"
+    half = cfg.arena_size_m / 2
+    assert np.all(np.abs(xy) + r[:, None] <= half + 1e-5)
+    assert np.all((r >= cfg.tree_radius_min_m - 1e-6) & (r <= cfg.tree_radius_max_m + 1e-6))
+    h = np.asarray(forest.height)
+    assert np.all((h >= cfg.tree_height_min_m - 1e-5) & (h <= cfg.tree_height_max_m + 1e-5))
+    for point in (start, source):
+        assert np.all(np.linalg.norm(xy - point, axis=1) - r >= cfg.keep_out_m - 1e-5)
+    if cfg.num_trees < 2:
+        return
+    gaps = np.linalg.norm(xy[:, None] - xy[None], axis=-1) - r[:, None] - r[None]
+    np.fill_diagonal(gaps, np.inf)
+    assert gaps.min() >= cfg.tree_gap_m - 1e-5
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.sampled_from([0, 20, 40, 80]))
+def test_forest_invariants(seed, num_trees):
+    cfg = EnvConfig(num_trees=num_trees)
+    k_pos, k_forest = jax.random.split(jax.random.key(seed))
+    start, source = np.asarray(jax.random.uniform(k_pos, (2, 2), minval=-18, maxval=18))
+    forest = jax.jit(sample_forest, static_argnums=1)(k_forest, cfg, start, source)
+    _check_forest(cfg, forest, start, source)
+
+
+def test_different_keys_give_different_forests():
+    cfg = EnvConfig()
+    a = sample_forest(jax.random.key(0), cfg, jnp.zeros(2), jnp.array([12.0, 0.0]))
+    b = sample_forest(jax.random.key(1), cfg, jnp.zeros(2), jnp.array([12.0, 0.0]))
+    assert not np.allclose(a.xy, b.xy)
+
+
+def test_trunk_collision_hand_cases():
+    forest = _forest([[5.0, 0.0]], 0.5, height=10.0)
+    r = 0.25
+    # Ends well clear on both sides but the swept path crosses the trunk.
+    assert trunk_collision(jnp.array([4.0, 0.0, 2.0]), jnp.array([6.0, 0.0, 2.0]), forest, r)
+    # Passes 0.8 m from the centre: clear of 0.5 + 0.25.
+    assert not trunk_collision(jnp.array([4.0, 0.8, 2.0]), jnp.array([6.0, 0.8, 2.0]), forest, r)
+    # Passes 0.7 m from the centre: touches.
+    assert trunk_collision(jnp.array([4.0, 0.7, 2.0]), jnp.array([6.0, 0.7, 2.0]), forest, r)
+    # Above the top of the trunk.
+    assert not trunk_collision(jnp.array([4.0, 0.0, 11.0]), jnp.array([6.0, 0.0, 11.0]), forest, r)
+    inactive = forest.replace(active=jnp.zeros(1, bool))
+    assert not trunk_collision(jnp.array([4.0, 0.0, 2.0]), jnp.array([6.0, 0.0, 2.0]), inactive, r)
+
+
+def test_ray_cast_hand_cases():
+    cfg = EnvConfig(depth_azimuths=4)
+    dirs = jnp.asarray(ray_directions(cfg))  # +x, +y, -x, -y
+    forest = _forest([[5.0, 0.0], [0.0, -3.0]], [1.0, 0.5], height=[20.0, 1.0])
+    depth = cast_rays(jnp.array([0.0, 0.0, 2.0]), dirs, forest, 10.0)
+    # +x meets the first trunk's surface at 4 m; -y passes above the 1 m trunk.
+    np.testing.assert_allclose(depth, [4.0, 10.0, 10.0, 10.0], atol=1e-5)
+    low = cast_rays(jnp.array([0.0, 0.0, 0.5]), dirs, forest, 10.0)
+    np.testing.assert_allclose(low, [4.0, 10.0, 10.0, 2.5], atol=1e-5)
+    # A trunk behind the origin is not seen; one farther than the range is capped.
+    far = cast_rays(jnp.array([7.0, 0.0, 2.0]), dirs, _forest([[5.0, 0.0], [20.0, 0.0]], 1.0), 10.0)
+    np.testing.assert_allclose(far[0], 10.0)
+    np.testing.assert_allclose(far[2], 1.0, atol=1e-5)
+
+
+def test_ray_cast_elevations_and_ground():
+    cfg = EnvConfig(depth_azimuths=1, depth_elevations=3, depth_elevation_span_deg=90.0)
+    dirs = jnp.asarray(ray_directions(cfg))  # -45, 0, +45 degrees along +x
+    depth = cast_rays(jnp.array([0.0, 0.0, 2.0]), dirs, _forest(np.zeros((0, 2)), 0.3), 10.0)
+    np.testing.assert_allclose(depth, [2.0 * np.sqrt(2.0), 10.0, 10.0], atol=1e-5)
+    trunk = _forest([[3.0, 0.0]], 0.5, height=4.0)
+    depth = cast_rays(jnp.array([0.0, 0.0, 2.0]), dirs, trunk, 10.0)
+    # Down ray hits the ground first; level ray hits at 2.5 m; up ray meets the trunk
+    # at horizontal 2.5 m, height 4.5 m: above its 4 m top, so free.
+    np.testing.assert_allclose(depth, [2.0 * np.sqrt(2.0), 2.5, 10.0], atol=1e-5)
