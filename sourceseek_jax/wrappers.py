@@ -20,15 +20,22 @@ class AutoResetVecEnv:
     ``env.reset`` with the world's fresh key (a new forest, start and source).
     The returned state then holds the new episode's observation in ``obs``,
     while ``reward``, ``terminated``, ``truncated``, ``metrics``,
-    ``episode_return`` and ``final_obs`` still describe the step that ended.
+    ``episode_return``, ``path_length_m``, ``step_count`` and ``final_obs``
+    still describe the step that ended.
+
+    Few worlds finish in any one step, so only up to ``reset_budget`` resets are
+    computed and scattered into place; a step where more worlds finish resets
+    all of them the plain way.  Both paths give identical states.
 
     Args:
       env: the single-world env.
+      reset_budget: resets computed on the fast path; default num_envs / 16.
     """
 
-    def __init__(self, env: SourceSeekEnv):
+    def __init__(self, env: SourceSeekEnv, reset_budget: int | None = None):
         self.env = env
         self.num_envs = env.config.num_envs
+        self.reset_budget = reset_budget or max(1, -(-self.num_envs // 16))
 
     def reset(self, keys: jax.Array) -> EnvState:
         """Resets every world; ``keys`` has shape (num_worlds, ...)."""
@@ -38,13 +45,25 @@ class AutoResetVecEnv:
         """Steps every world and resets the finished ones."""
         stepped = jax.vmap(self.env.step)(states, actions)
         done = stepped.terminated | stepped.truncated
-        fresh = jax.vmap(self.env.reset)(stepped.key)
+        n = done.shape[0]
+        budget = min(self.reset_budget, n)
 
-        def pick(new, old):
-            mask = done.reshape(done.shape + (1,) * (new.ndim - 1))
-            return jnp.where(mask, new, old)
+        def reset_all(stepped):
+            fresh = jax.vmap(self.env.reset)(stepped.key)
 
-        merged = jax.tree.map(pick, fresh, stepped)
+            def pick(new, old):
+                mask = done.reshape(done.shape + (1,) * (new.ndim - 1))
+                return jnp.where(mask, new, old)
+
+            return jax.tree.map(pick, fresh, stepped)
+
+        def reset_few(stepped):
+            # Indices of the finished worlds; unused slots point past the end and are dropped.
+            idx = jnp.nonzero(done, size=budget, fill_value=n)[0]
+            fresh = jax.vmap(self.env.reset)(stepped.key[jnp.minimum(idx, n - 1)])
+            return jax.tree.map(lambda old, new: old.at[idx].set(new, mode="drop"), stepped, fresh)
+
+        merged = jax.lax.cond(jnp.sum(done) <= budget, reset_few, reset_all, stepped)
         return merged.replace(
             reward=stepped.reward,
             terminated=stepped.terminated,

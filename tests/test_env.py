@@ -176,3 +176,42 @@ def test_readme_snippet_steps_512_worlds():
 def test_bad_config_raises_naming_field(field, value):
     with pytest.raises(ValueError, match=field):
         EnvConfig(**{field: value})
+
+
+def test_fast_and_plain_reset_paths_agree(env):
+    few, every = AutoResetVecEnv(env, reset_budget=2), AutoResetVecEnv(env, reset_budget=64)
+
+    def rollout(vec):
+        @jax.jit
+        def run(key):
+            states = vec.reset(jax.random.split(key, 64))
+            states = states.replace(max_steps=jnp.arange(64, dtype=jnp.int32) % 7 + 1)
+
+            def body(states, k):
+                states = vec.step(states, jax.random.randint(k, (64,), 0, 7))
+                return states, jnp.sum(states.terminated | states.truncated)
+
+            return jax.lax.scan(body, states, jax.random.split(key, 12))
+
+        return run(jax.random.key(5))
+
+    (a, done_a), (b, _) = rollout(few), rollout(every)
+    assert int(done_a.max()) > 2 and int(done_a.min()) <= 2  # both paths were taken
+    chex.assert_trees_all_equal(jax.random.key_data(a.key), jax.random.key_data(b.key))
+    chex.assert_trees_all_equal(a.replace(key=None), b.replace(key=None))
+
+
+def test_world_mjcf_loads_in_mujoco(env, env_config, tmp_path):
+    import mujoco
+
+    from sourceseek_jax.scene import write_world_mjcf
+
+    state = env.reset(jax.random.key(2))
+    path = write_world_mjcf(state, env_config.scene_path, tmp_path / "world.xml")
+    model = mujoco.MjModel.from_xml_path(str(path))
+    trunks = [model.geom(i).name for i in range(model.ngeom) if model.geom(i).name.startswith("trunk_")]
+    assert len(trunks) == env_config.num_trees
+    assert model.geom("source") is not None
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    np.testing.assert_allclose(data.qpos[:3], np.asarray(state.data.qpos[:3]), atol=1e-4)
