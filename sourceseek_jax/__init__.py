@@ -1,6 +1,6 @@
 """sourceseek_jax: Deep Q-learning source seeking in batched MJX drone worlds."""
 
-from sourceseek_jax.config import EnvConfig, default_env_config, seed_env_config
+from sourceseek_jax.config import Config, EnvConfig, TrainConfig, default_config, seed_config
 from sourceseek_jax.env import EnvState, SourceSeekEnv, observation_layout
 from sourceseek_jax.reward import reward_terms
 from sourceseek_jax.sensing import heat_signal, signal_strength
@@ -11,10 +11,12 @@ __all__ = [
     "EnvConfig",
     "EnvState",
     "SourceSeekEnv",
-    "default_env_config",
+    "Config",
+    "TrainConfig",
+    "default_config",
     "heat_signal",
     "observation_layout",
     "reward_terms",
-    "seed_env_config",
+    "seed_config",
     "signal_strength",
 ]

@@ -19,6 +19,11 @@ DEFAULT_SCENE = SCENES_DIR / "quadrotor.xml"
 NUM_ACTIONS = 7
 
 
+def param(default, help: str):
+    """A config field with its meaning, shown by ``--help``."""
+    return dataclasses.field(default=default, metadata={"help": help})
+
+
 def _require(ok: bool, field: str, allowed: str, value) -> None:
     if not ok:
         raise ValueError(f"{field} must be {allowed}, got {value!r}")
@@ -32,48 +37,40 @@ class EnvConfig:
     ``[-arena_size_m/2, arena_size_m/2]^2`` from the ground up to ``ceiling_m``.
     """
 
-    # Batch of worlds stepped in parallel.
-    num_envs: int = 512
-    # Physics and control.
-    scene_path: str = str(DEFAULT_SCENE)
-    physics_dt_s: float = 0.02
-    control_period_s: float = 0.2
-    scaling_factor_mps: float = 2.0  # velocity set-point of each direction action
-    start_altitude_m: float = 2.0
-    # Arena and forest.
-    arena_size_m: float = 40.0
-    ceiling_m: float = 8.0
-    num_trees: int = 40
-    tree_radius_min_m: float = 0.15
-    tree_radius_max_m: float = 0.4
-    tree_height_min_m: float = 10.0
-    tree_height_max_m: float = 20.0
-    tree_gap_m: float = 1.5  # minimum free space between two trunk surfaces
-    keep_out_m: float = 3.0  # trunk-free radius around the start and the source
-    drone_radius_m: float = 0.25
-    # Source (the lost person).
-    min_source_distance_m: float = 10.0  # horizontal, start to source
-    source_height_m: float = 1.0  # height of the heat centre above the ground
-    source_speed_mps: float = 0.0  # random walk speed; 0 = standing still
-    # Heat sensor S = 1 / (signal_gain * d + signal_offset), seed eq. 4-5.
-    signal_gain: float = 0.1
-    signal_offset: float = 0.1
-    signal_noise_std: float = 0.0  # multiplicative Gaussian noise
-    los_attenuation: float = 1.0  # factor per trunk crossed by the line of sight; 1 = off
-    # Reward R = -reward_distance_factor * d, seed eq. 3, 5.
-    reward_distance_factor: float = 0.001
-    goal_reward: float = 1000.0
-    collision_reward: float = -100.0
-    goal_radius_m: float = 2.0
-    # Truncation N = ceil(horizon_factor * d0 / (scaling_factor * control_period)).
-    horizon_factor: float = 3.0
-    max_episode_steps: int = 500
-    # Observation.
-    history_length: int = 4
-    depth_azimuths: int = 16
-    depth_elevations: int = 1
-    depth_elevation_span_deg: float = 60.0  # total span when depth_elevations > 1
-    depth_max_range_m: float = 10.0
+    num_envs: int = param(512, "worlds stepped in parallel")
+    scene_path: str = param(str(DEFAULT_SCENE), "quadrotor MJCF (one free joint, four site thrust motors)")
+    physics_dt_s: float = param(0.02, "physics time step, s")
+    control_period_s: float = param(0.2, "how long each action is held, s; a multiple of physics_dt_s")
+    scaling_factor_mps: float = param(2.0, "velocity set-point of each direction action, m/s")
+    start_altitude_m: float = param(2.0, "drone start height, m")
+    arena_size_m: float = param(40.0, "side of the square arena, m")
+    ceiling_m: float = param(8.0, "top of the arena, m; flying above it is leaving the arena")
+    num_trees: int = param(40, "tree trunks per world")
+    tree_radius_min_m: float = param(0.15, "smallest trunk radius, m")
+    tree_radius_max_m: float = param(0.4, "largest trunk radius, m")
+    tree_height_min_m: float = param(10.0, "lowest trunk height, m")
+    tree_height_max_m: float = param(20.0, "tallest trunk height, m")
+    tree_gap_m: float = param(1.5, "least free space between two trunk surfaces, m")
+    keep_out_m: float = param(3.0, "trunk-free radius around the start and the source, m")
+    drone_radius_m: float = param(0.25, "collision radius of the drone, m")
+    min_source_distance_m: float = param(10.0, "least horizontal start-to-source distance, m")
+    source_height_m: float = param(1.0, "height of the heat centre of the person, m")
+    source_speed_mps: float = param(0.0, "random-walk speed of the source, m/s; 0 stands still")
+    signal_gain: float = param(0.1, "a2 of the signal S = 1 / (a2 d + c) (seed eq. 4-5)")
+    signal_offset: float = param(0.1, "c of the signal S = 1 / (a2 d + c)")
+    signal_noise_std: float = param(0.0, "std of multiplicative Gaussian signal noise; 0 is off")
+    los_attenuation: float = param(1.0, "signal factor per trunk on the line of sight; 1 is off")
+    reward_distance_factor: float = param(0.001, "a1 of the step reward -a1 d (seed eq. 3, 5)")
+    goal_reward: float = param(1000.0, "reward for reaching the source (terminal)")
+    collision_reward: float = param(-100.0, "reward for a collision (terminal); wins over the goal")
+    goal_radius_m: float = param(2.0, "the source is reached below this distance, m")
+    horizon_factor: float = param(3.0, "k of the episode length N = ceil(k d0 / (speed * control_period))")
+    max_episode_steps: int = param(500, "cap on the episode length N")
+    history_length: int = param(4, "H: previous signals and actions in the observation")
+    depth_azimuths: int = param(16, "A: azimuths of the depth ring")
+    depth_elevations: int = param(1, "E: elevations of the depth ring")
+    depth_elevation_span_deg: float = param(60.0, "span of the elevations when E > 1, degrees")
+    depth_max_range_m: float = param(10.0, "range of the depth rays, m")
 
     def __post_init__(self):
         _require(self.num_envs >= 1, "num_envs", "an integer >= 1", self.num_envs)
@@ -210,11 +207,140 @@ class EnvConfig:
         return 1 + h + h * NUM_ACTIONS + 3 + 1 + self.depth_azimuths * self.depth_elevations
 
 
-def default_env_config(**overrides) -> EnvConfig:
-    """The task the ``default`` preset is built to solve."""
-    return EnvConfig(**overrides)
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """The DQN learner and its loop.
+
+    Words used throughout: an *iteration* steps every world once (``num_envs``
+    env steps) and then makes ``updates_per_iteration`` gradient updates; an
+    *epoch* is ``iterations_per_epoch`` iterations, one chunk of the scanned
+    loop (one log line, a checkpoint opportunity).  The seed's "steps" in its
+    epsilon schedule are iterations; its "epochs" of the learning-rate decay are
+    epochs.
+    """
+
+    seed: int = param(0, "PRNG seed of the run")
+    num_seeds: int = param(1, "independent seeds trained at once with vmap")
+    epochs: int = param(60, "epochs to train")
+    iterations_per_epoch: int = param(100, "iterations per epoch (one scan chunk)")
+    replay_capacity: int = param(524288, "transitions the replay holds")
+    batch_size: int = param(512, "transitions per gradient update")
+    updates_per_iteration: int = param(1, "gradient updates per iteration")
+    learning_starts: int = param(20, "iterations of collection before the first update")
+    gamma: float = param(0.99, "discount")
+    n_step: int = param(3, "return length n of the TD target")
+    double_dqn: bool = param(True, "pick the bootstrap action with the online network")
+    loss: str = param("huber", "TD loss: huber or mse")
+    huber_delta: float = param(1.0, "Huber loss threshold")
+    learning_rate: float = param(5e-4, "Adam learning rate")
+    lr_decay: float = param(0.1, "learning-rate factor applied every lr_decay_epochs")
+    lr_decay_epochs: int = param(1000, "epochs between learning-rate decays")
+    max_grad_norm: float = param(10.0, "global gradient-norm clip; 0 is off")
+    target_update_period: int = param(10, "updates between target-network updates")
+    target_tau: float = param(0.05, "target <- tau * online + (1 - tau) * target; 1 is a hard copy")
+    eps_max: float = param(1.0, "epsilon at the start (seed eq. 6-7)")
+    eps_min: float = param(0.02, "least epsilon")
+    eps_stop_decay: float = param(2000.0, "eps = max(eps_min, eps_max - (iteration + 1) / eps_stop_decay)")
+    reward_scale: float = param(0.01, "learning reward = reward_scale * task reward + shaping")
+    distance_shaping: float = param(
+        0.1, "distance shaping k per metre, F = gamma Phi(s') - Phi(s), Phi = -k d; learning only"
+    )
+    conv_features: tuple[int, ...] = param((16, 32, 16), "channels of the depth-ring conv layers")
+    hidden: tuple[int, ...] = param((512, 64), "dense widths after the concatenation")
+    dueling: bool = param(False, "dueling Q head")
+    layer_norm: bool = param(False, "layer norm after each dense layer")
+    checkpoint_every_epochs: int = param(10, "epochs between checkpoints (and one at the end)")
+    keep_checkpoints: int = param(3, "checkpoints kept")
+
+    def __post_init__(self):
+        _require(self.num_seeds >= 1, "num_seeds", "an integer >= 1", self.num_seeds)
+        _require(self.epochs >= 1, "epochs", "an integer >= 1", self.epochs)
+        _require(self.iterations_per_epoch >= 1, "iterations_per_epoch", ">= 1", self.iterations_per_epoch)
+        _require(self.batch_size >= 1, "batch_size", ">= 1", self.batch_size)
+        _require(self.updates_per_iteration >= 1, "updates_per_iteration", ">= 1", self.updates_per_iteration)
+        _require(self.learning_starts >= 0, "learning_starts", ">= 0", self.learning_starts)
+        _require(0 <= self.gamma <= 1, "gamma", "in [0, 1]", self.gamma)
+        _require(1 <= self.n_step <= 32, "n_step", "in [1, 32]", self.n_step)
+        _require(self.loss in ("huber", "mse"), "loss", "one of huber, mse", self.loss)
+        _require(self.huber_delta > 0, "huber_delta", "> 0", self.huber_delta)
+        _require(self.learning_rate > 0, "learning_rate", "> 0", self.learning_rate)
+        _require(0 < self.lr_decay <= 1, "lr_decay", "in (0, 1]", self.lr_decay)
+        _require(self.lr_decay_epochs >= 1, "lr_decay_epochs", ">= 1", self.lr_decay_epochs)
+        _require(self.max_grad_norm >= 0, "max_grad_norm", ">= 0", self.max_grad_norm)
+        _require(self.target_update_period >= 1, "target_update_period", ">= 1", self.target_update_period)
+        _require(0 < self.target_tau <= 1, "target_tau", "in (0, 1]", self.target_tau)
+        _require(0 <= self.eps_min <= 1, "eps_min", "in [0, 1]", self.eps_min)
+        _require(self.eps_min <= self.eps_max <= 1, "eps_max", f"in [eps_min={self.eps_min}, 1]", self.eps_max)
+        _require(self.eps_stop_decay > 0, "eps_stop_decay", "> 0", self.eps_stop_decay)
+        _require(self.reward_scale > 0, "reward_scale", "> 0", self.reward_scale)
+        _require(self.distance_shaping >= 0, "distance_shaping", ">= 0", self.distance_shaping)
+        _require(
+            len(self.conv_features) >= 1 and all(c >= 1 for c in self.conv_features),
+            "conv_features",
+            "one or more positive channel counts",
+            self.conv_features,
+        )
+        _require(
+            len(self.hidden) >= 1 and all(h >= 1 for h in self.hidden),
+            "hidden",
+            "one or more positive widths",
+            self.hidden,
+        )
+        _require(self.checkpoint_every_epochs >= 1, "checkpoint_every_epochs", ">= 1", self.checkpoint_every_epochs)
+        _require(self.keep_checkpoints >= 1, "keep_checkpoints", ">= 1", self.keep_checkpoints)
 
 
-def seed_env_config(**overrides) -> EnvConfig:
-    """The world as the seed report describes it (same defaults as the task)."""
-    return EnvConfig(**overrides)
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """A whole run: the worlds and the learner."""
+
+    env: EnvConfig = dataclasses.field(default_factory=EnvConfig)
+    train: TrainConfig = dataclasses.field(default_factory=TrainConfig)
+
+    def __post_init__(self):
+        rows = self.train.replay_capacity // self.env.num_envs
+        _require(
+            rows >= self.train.n_step + 2,
+            "replay_capacity",
+            f">= (n_step + 2) * num_envs = {(self.train.n_step + 2) * self.env.num_envs}",
+            self.train.replay_capacity,
+        )
+
+    @property
+    def replay_rows(self) -> int:
+        return self.train.replay_capacity // self.env.num_envs
+
+
+def default_config() -> Config:
+    """The ``default`` preset: tuned so the agent finds the source."""
+    return Config(env=EnvConfig(), train=TrainConfig())
+
+
+def seed_config() -> Config:
+    """The ``seed`` preset: the report's learner settings (SEED_NOTES.md)."""
+    return Config(
+        env=EnvConfig(),
+        train=TrainConfig(
+            epochs=300,
+            learning_rate=1e-3,
+            lr_decay=0.1,
+            lr_decay_epochs=70,
+            eps_max=0.9,
+            eps_min=0.3,
+            eps_stop_decay=10000.0,
+            target_update_period=10,
+            target_tau=1.0,  # the report says "soft" without a tau; the author's code copied
+            double_dqn=False,
+            n_step=1,
+            loss="mse",
+            gamma=0.99,
+            reward_scale=1.0,
+            distance_shaping=0.0,
+            max_grad_norm=0.0,
+            conv_features=(64, 128, 64),
+            hidden=(512, 64),
+        ),
+    )
+
+
+PRESETS = {"default": default_config, "seed": seed_config}

@@ -24,11 +24,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
-from mujoco import mjx
+
 
 from sourceseek_jax.config import NUM_ACTIONS, EnvConfig
 from sourceseek_jax.forest import Forest, cast_rays, ray_directions, sample_forest, trunk_collision
-from sourceseek_jax.physics import Quadrotor
+from sourceseek_jax.physics import Quadrotor, mjx
 from sourceseek_jax.reward import reward_terms
 from sourceseek_jax.sensing import heat_signal
 
@@ -52,6 +52,10 @@ METRIC_KEYS = (
     "hit_ground",
     "out_of_arena",
     "nonfinite",
+    "episode_return",
+    "episode_length",
+    "path_length_m",
+    "start_distance_m",
 )
 
 
@@ -87,6 +91,7 @@ class EnvState:
     max_steps: jax.Array  # () int32, the truncation horizon N
     episode_return: jax.Array  # () sum of rewards so far
     path_length_m: jax.Array  # () distance flown so far
+    distance_m: jax.Array  # () drone-source distance in the state ``obs`` describes
     key: jax.Array
     obs: jax.Array  # (obs_size,)
     final_obs: jax.Array  # (obs_size,) the observation the step ended in, before any auto-reset
@@ -174,6 +179,7 @@ class SourceSeekEnv:
             max_steps=jnp.minimum(horizon, cfg.max_episode_steps).astype(jnp.int32),
             episode_return=jnp.zeros(()),
             path_length_m=jnp.zeros(()),
+            distance_m=sensed["distance_m"],
             key=k_next,
             obs=obs,
             final_obs=obs,
@@ -230,6 +236,7 @@ class SourceSeekEnv:
         action_history = jnp.concatenate([action[None], state.action_history[:-1]])
         obs = self._observe(pos, velocity, sensed["signal"], signal_history, action_history, state.forest)
         step_count = state.step_count + 1
+        path_length = state.path_length_m + jnp.linalg.norm(pos - prev_pos)
         terminated = collided | reached | ~finite
         truncated = (step_count >= state.max_steps) & ~terminated
         metrics = {
@@ -244,6 +251,11 @@ class SourceSeekEnv:
             "hit_ground": hit_ground.astype(jnp.float32),
             "out_of_arena": out_of_arena.astype(jnp.float32),
             "nonfinite": (~finite).astype(jnp.float32),
+            # Running totals of the episode, so they survive an auto-reset of the state.
+            "episode_return": state.episode_return + reward,
+            "episode_length": step_count.astype(jnp.float32),
+            "path_length_m": path_length,
+            "start_distance_m": jnp.linalg.norm(state.start_pos - state.source_pos),
         }
         return state.replace(
             data=jax.tree.map(lambda new, old: jnp.where(finite, new, old), data, state.data),
@@ -253,7 +265,8 @@ class SourceSeekEnv:
             action_history=action_history,
             step_count=step_count,
             episode_return=state.episode_return + reward,
-            path_length_m=state.path_length_m + jnp.linalg.norm(pos - prev_pos),
+            path_length_m=path_length,
+            distance_m=sensed["distance_m"],
             key=k_next,
             obs=obs,
             final_obs=obs,

@@ -18,10 +18,10 @@ class AutoResetVecEnv:
 
     A world whose step terminated or truncated is replaced, in the same step, by
     ``env.reset`` with the world's fresh key (a new forest, start and source).
-    The returned state then holds the new episode's observation in ``obs``,
-    while ``reward``, ``terminated``, ``truncated``, ``metrics``,
-    ``episode_return``, ``path_length_m``, ``step_count`` and ``final_obs``
-    still describe the step that ended.
+    The returned state then holds the new episode in every field but
+    ``reward``, ``terminated``, ``truncated``, ``metrics`` and ``final_obs``,
+    which still describe the step that ended (``metrics`` carries the ended
+    episode's return, length and path).
 
     Few worlds finish in any one step, so only up to ``reset_budget`` resets are
     computed and scattered into place; a step where more worlds finish resets
@@ -70,7 +70,4 @@ class AutoResetVecEnv:
             truncated=stepped.truncated,
             metrics=stepped.metrics,
             final_obs=stepped.final_obs,
-            episode_return=stepped.episode_return,
-            path_length_m=stepped.path_length_m,
-            step_count=stepped.step_count,
         )

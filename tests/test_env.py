@@ -138,7 +138,10 @@ def test_auto_reset_gives_new_forest_and_keeps_final_obs(env):
     assert bool(after.truncated[0]) and not bool(after.truncated[1])
     assert not np.allclose(after.forest.xy[0], states.forest.xy[0])
     np.testing.assert_array_equal(after.forest.xy[1], states.forest.xy[1])
-    assert int(after.step_count[0]) == 1  # describes the step that ended
+    assert int(after.step_count[0]) == 0 and int(after.step_count[1]) == 1
+    assert float(after.metrics["episode_length"][0]) == 1.0  # the episode that ended
+    assert float(after.episode_return[0]) == 0.0
+    assert float(after.metrics["episode_return"][0]) == pytest.approx(float(after.reward[0]))
     assert not np.allclose(after.final_obs[0], after.obs[0])
     np.testing.assert_array_equal(after.final_obs[1], after.obs[1])
 

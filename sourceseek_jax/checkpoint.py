@@ -1,0 +1,100 @@
+"""Orbax checkpoints of the whole training carry, so a run continues exactly.
+
+The carry (parameters, target parameters, optimiser state, replay, world
+states, keys, counters) is saved as its flat list of leaves; typed PRNG keys
+are stored as their raw key data, and empty arrays (orbax refuses them) are
+rebuilt from the carry's structure on restore.  Checkpoint steps count
+completed epochs.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import jax
+import numpy as np
+import orbax.checkpoint as ocp
+
+# Orbax logs every save and restore at INFO through absl.
+logging.getLogger("absl").setLevel(logging.WARNING)
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint that is missing or cannot be read."""
+
+
+def _is_key(x) -> bool:
+    return hasattr(x, "dtype") and jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key)
+
+
+def _storable_leaves(tree) -> dict:
+    """Leaf index -> array, keys as raw key data; empty arrays (which orbax refuses) left out."""
+    out = {}
+    for i, leaf in enumerate(jax.tree.leaves(tree)):
+        if _is_key(leaf):
+            leaf = jax.random.key_data(leaf)
+        if leaf.size:
+            out[f"{i:05d}"] = leaf
+    return out
+
+
+def _rebuild(stored: dict, template):
+    leaves, treedef = jax.tree.flatten(template)
+    rebuilt = []
+    for i, t in enumerate(leaves):
+        name = f"{i:05d}"
+        if _is_key(t):
+            rebuilt.append(jax.random.wrap_key_data(stored[name]))  # keys use the default impl
+        elif name in stored:
+            rebuilt.append(stored[name])
+        else:
+            rebuilt.append(jax.numpy.zeros(t.shape, t.dtype))
+    return jax.tree.unflatten(treedef, rebuilt)
+
+
+class Checkpointer:
+    """Saves and restores carries under ``run_dir/checkpoints``.
+
+    Args:
+      run_dir: the run directory.
+      keep: checkpoints kept (older ones are deleted).
+    """
+
+    def __init__(self, run_dir: str | Path, keep: int = 3):
+        self.directory = (Path(run_dir) / "checkpoints").resolve()
+        options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True, enable_async_checkpointing=False)
+        self.manager = ocp.CheckpointManager(self.directory, options=options)
+
+    def save(self, epoch: int, carry) -> None:
+        """Writes the carry after ``epoch`` completed epochs (blocking, atomic)."""
+        self.manager.save(epoch, args=ocp.args.StandardSave(_storable_leaves(carry)), force=True)
+        self.manager.wait_until_finished()
+
+    def latest_epoch(self) -> int | None:
+        return self.manager.latest_step()
+
+    def restore(self, init_fn, key, epoch: int | None = None):
+        """Restores a carry shaped like ``init_fn(key)`` (which is only traced, not run).
+
+        Raises:
+          CheckpointError: naming the directory, when there is nothing to read.
+        """
+        epoch = self.latest_epoch() if epoch is None else epoch
+        if epoch is None:
+            raise CheckpointError(f"no checkpoint in {self.directory}")
+        try:
+            abstract = jax.eval_shape(lambda: _storable_leaves(init_fn(key)))
+            restored = self.manager.restore(epoch, args=ocp.args.StandardRestore(abstract))
+        except Exception as err:  # orbax raises many kinds; the path is what the user needs
+            raise CheckpointError(f"checkpoint {self.directory / str(epoch)} cannot be read: {err}") from None
+        return epoch, _rebuild(restored, jax.eval_shape(init_fn, key))
+
+    def close(self) -> None:
+        self.manager.close()
+
+
+def trees_equal(a, b) -> bool:
+    """Bit-for-bit equality of two pytrees (keys compared by their data)."""
+    la, lb = _storable_leaves(a), _storable_leaves(b)
+    return la.keys() == lb.keys() and all(np.array_equal(np.asarray(la[k]), np.asarray(lb[k])) for k in la)

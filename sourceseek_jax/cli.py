@@ -1,0 +1,249 @@
+"""The command line, generated from the config dataclasses, and the run loop.
+
+``python train.py --help`` lists every field of ``EnvConfig`` and
+``TrainConfig`` with its default (of the chosen ``--preset``) and meaning.
+Bad input gets one line on stderr naming the field and what is allowed, exit
+code 2, and no run directory.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import difflib
+import json
+import os
+import shutil
+import signal
+import sys
+import time
+import typing
+from pathlib import Path
+
+from sourceseek_jax.config import PRESETS, Config, EnvConfig, TrainConfig
+
+EXIT_USAGE = 2
+
+
+class UsageError(Exception):
+    """Bad input from the command line: printed as one line, exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, with the nearest valid flag
+        if message.startswith("unrecognized arguments"):
+            unknown = message.split(":", 1)[1].split()
+            flag = next((u for u in unknown if u.startswith("--")), unknown[0] if unknown else "")
+            name = flag.split("=", 1)[0]
+            close = difflib.get_close_matches(name, self._option_string_actions, n=1, cutoff=0.6)
+            hint = f"; did you mean {close[0]}?" if close else "; see --help"
+            raise UsageError(f"unknown argument {flag}{hint}")
+        raise UsageError(message)
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def _parse_tuple(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(p) for p in text.split(",") if p.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+
+
+def _parse_bool(text: str) -> bool:
+    low = text.lower()
+    if low in ("1", "true", "yes", "on"):
+        return True
+    if low in ("0", "false", "no", "off"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
+
+
+def _field_type(cls, field: dataclasses.Field):
+    hint = typing.get_type_hints(cls)[field.name]
+    if hint is bool:
+        return _parse_bool, "BOOL"
+    if typing.get_origin(hint) is tuple:
+        return _parse_tuple, "N,N,.."
+    return hint, hint.__name__.upper()
+
+
+CONFIG_SECTIONS = (("env", EnvConfig, "world (EnvConfig)"), ("train", TrainConfig, "learner (TrainConfig)"))
+
+
+def build_parser(defaults: Config) -> _Parser:
+    """The parser, with every config field as a flag showing its default."""
+    parser = _Parser(
+        prog="train.py",
+        description="Train a DQN drone to find a heat source in batched MJX forest worlds.",
+        allow_abbrev=False,
+    )
+    run = parser.add_argument_group("run")
+    run.add_argument("--preset", choices=sorted(PRESETS), default="default", help="config preset (default: default)")
+    run.add_argument("--run-name", default=None, help="run directory name under --runs-dir (default: preset-time)")
+    run.add_argument("--runs-dir", default="runs", help="where run directories are made (default: runs)")
+    run.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue the run in RUN_DIR")
+    run.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
+    run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    for section, cls, title in CONFIG_SECTIONS:
+        group = parser.add_argument_group(title)
+        values = getattr(defaults, section)
+        for field in dataclasses.fields(cls):
+            kind, metavar = _field_type(cls, field)
+            default = getattr(values, field.name)
+            shown = ",".join(map(str, default)) if isinstance(default, tuple) else default
+            group.add_argument(
+                _flag(field.name),
+                dest=f"{section}.{field.name}",
+                type=kind,
+                default=argparse.SUPPRESS,
+                metavar=metavar,
+                help=f"{field.metadata.get('help', '')} (default: {shown})",
+            )
+    return parser
+
+
+def _preset_from(argv: list[str]) -> str:
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--preset", default="default")
+    known, _ = pre.parse_known_args(argv)
+    if known.preset not in PRESETS:
+        raise UsageError(f"--preset must be one of {', '.join(sorted(PRESETS))}, got {known.preset!r}")
+    return known.preset
+
+
+def parse_args(argv: list[str]) -> tuple[Config, argparse.Namespace]:
+    """Config and run options from the command line.
+
+    Raises:
+      UsageError: one line naming the field and what is allowed.
+    """
+    preset = _preset_from(argv)
+    base = PRESETS[preset]()
+    parser = build_parser(base)
+    args = parser.parse_args(argv)
+    overrides: dict[str, dict] = {"env": {}, "train": {}}
+    for dest, value in vars(args).items():
+        if "." in dest:
+            section, name = dest.split(".", 1)
+            overrides[section][name] = value
+    try:
+        config = Config(
+            env=dataclasses.replace(base.env, **overrides["env"]),
+            train=dataclasses.replace(base.train, **overrides["train"]),
+        )
+    except ValueError as err:
+        raise UsageError(_as_flag_message(str(err))) from None
+    args.config_overrides = overrides
+    return config, args
+
+
+def _as_flag_message(message: str) -> str:
+    field = message.split(" ", 1)[0]
+    return f"{_flag(field)}: {message}" if field.isidentifier() else message
+
+
+# Config files ------------------------------------------------------------------
+def config_to_dict(config: Config) -> dict:
+    return dataclasses.asdict(config)
+
+
+def config_from_dict(data: dict) -> Config:
+    def build(cls, values):
+        hints = typing.get_type_hints(cls)
+        kwargs = {}
+        for name, value in values.items():
+            if name not in hints:
+                raise ValueError(f"unknown config field {name!r}")
+            kwargs[name] = tuple(value) if typing.get_origin(hints[name]) is tuple else value
+        return cls(**kwargs)
+
+    return Config(env=build(EnvConfig, data["env"]), train=build(TrainConfig, data["train"]))
+
+
+def load_run_config(run_dir: Path) -> Config:
+    path = run_dir / "config.json"
+    if not path.is_file():
+        raise UsageError(f"--resume {run_dir}: no config.json there (not a run directory)")
+    try:
+        return config_from_dict(json.loads(path.read_text()))
+    except (ValueError, KeyError, TypeError) as err:
+        raise UsageError(f"--resume {run_dir}: config.json cannot be read ({err})") from None
+
+
+def write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def prepare_run_dir(config: Config, args: argparse.Namespace) -> Path:
+    """Creates (or checks, on resume) the run directory; nothing is written on error."""
+    if args.resume:
+        run_dir = Path(args.resume)
+        if not run_dir.is_dir():
+            raise UsageError(f"--resume {run_dir}: no such run directory")
+        return run_dir
+    name = args.run_name or f"{args.preset}-{time.strftime('%Y%m%d-%H%M%S')}"
+    if "/" in name or name in ("", ".", ".."):
+        raise UsageError(f"--run-name must be a plain directory name, got {name!r}")
+    root = Path(args.runs_dir)
+    run_dir = root / name
+    if run_dir.exists() and not args.overwrite:
+        raise UsageError(f"run directory {run_dir} exists; pass --overwrite to replace it or --resume {run_dir}")
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        probe = root / f".write-test-{os.getpid()}"
+        probe.write_text("ok")
+        probe.unlink()
+    except OSError as err:
+        raise UsageError(f"--runs-dir {root}: cannot write there ({err.strerror})") from None
+    if run_dir.exists():
+        shutil.rmtree(run_dir)
+    run_dir.mkdir()
+    write_atomic(run_dir / "config.json", json.dumps(config_to_dict(config), indent=2) + "\n")
+    return run_dir
+
+
+class _Interrupt:
+    """Ctrl-C sets a flag the loop reads after the current epoch; a second one exits."""
+
+    def __init__(self):
+        self.requested = False
+        self._previous = None
+
+    def __enter__(self):
+        self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def _handle(self, signum, frame):
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        print("\ninterrupt: finishing this epoch and saving a checkpoint (Ctrl-C again to abort)", file=sys.stderr)
+
+    def __exit__(self, *exc):
+        signal.signal(signal.SIGINT, self._previous)
+        return False
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    try:
+        config, args = parse_args(argv)
+        if args.resume:
+            given = {k: v for s in args.config_overrides.values() for k, v in s.items()}
+            if given:
+                raise UsageError(f"--resume takes the run's own config; drop {', '.join(map(_flag, given))}")
+            config = load_run_config(Path(args.resume))
+        run_dir = prepare_run_dir(config, args)
+    except UsageError as err:
+        print(f"train.py: error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    from sourceseek_jax.training import run_training  # heavy imports after the input is checked
+
+    with _Interrupt() as interrupt:
+        return run_training(config, run_dir, resume=bool(args.resume), progress=not args.no_progress,
+                            interrupt=interrupt)

@@ -1,0 +1,312 @@
+"""Deep Q-learning: schedules, TD targets, the update step and the scanned loop.
+
+Small factories return the pieces that tests call alone (``make_act``,
+``make_update_step``, ``make_iteration``); ``make_train`` composes them into
+one ``lax.scan`` per epoch, and ``train(key)`` runs every epoch in one pure
+function.  The command line drives ``Trainer.run_epoch`` from a Python loop
+only to log, show progress and checkpoint.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from sourceseek_jax import replay as replay_lib
+from sourceseek_jax.config import NUM_ACTIONS, Config, TrainConfig
+from sourceseek_jax.env import EnvState, SourceSeekEnv
+from sourceseek_jax.networks import QNetwork
+from sourceseek_jax.wrappers import AutoResetVecEnv
+
+
+@struct.dataclass
+class TrainState:
+    params: dict
+    target_params: dict
+    opt_state: optax.OptState
+    updates: jax.Array  # () int32, gradient updates made
+
+
+@struct.dataclass
+class Carry:
+    """Everything the loop needs to continue exactly: what a checkpoint holds."""
+
+    train: TrainState
+    replay: replay_lib.ReplayState
+    env: EnvState
+    key: jax.Array
+    iteration: jax.Array  # () int32
+
+
+# Schedules -------------------------------------------------------------------
+def epsilon(iteration: jax.Array, eps_max: float, eps_min: float, stop_decay: float) -> jax.Array:
+    """Seed eq. 6: eps = max(eps_min, eps_max - (step + 1) / stop_decay)."""
+    return jnp.maximum(eps_min, eps_max - (iteration + 1) / stop_decay)
+
+
+def learning_rate_schedule(cfg: TrainConfig) -> optax.Schedule:
+    """Step decay: x ``lr_decay`` every ``lr_decay_epochs`` epochs (counted in updates)."""
+    updates_per_epoch = cfg.iterations_per_epoch * cfg.updates_per_iteration
+    return optax.exponential_decay(
+        cfg.learning_rate,
+        transition_steps=cfg.lr_decay_epochs * updates_per_epoch,
+        decay_rate=cfg.lr_decay,
+        staircase=True,
+    )
+
+
+def make_optimizer(cfg: TrainConfig) -> optax.GradientTransformation:
+    adam = optax.adam(learning_rate_schedule(cfg))
+    if cfg.max_grad_norm > 0:
+        return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), adam)
+    return adam
+
+
+def make_network(config: Config) -> QNetwork:
+    t = config.train
+    return QNetwork(
+        env_config=config.env,
+        conv_features=t.conv_features,
+        hidden=t.hidden,
+        dueling=t.dueling,
+        layer_norm=t.layer_norm,
+    )
+
+
+# Learning targets ------------------------------------------------------------
+def td_targets(
+    reward: jax.Array,
+    discount: jax.Array,
+    next_q_target: jax.Array,
+    next_q_online: jax.Array,
+    double_dqn: bool,
+) -> jax.Array:
+    """TD targets of a batch (seed eq. 1, with an n-step return).
+
+    Args:
+      reward: (B,) discounted n-step reward sums.
+      discount: (B,) gamma^m, 0 where the return ended in a terminal state.
+      next_q_target: (B, A) target-network Q-values of the bootstrap observation.
+      next_q_online: (B, A) online-network Q-values of it (Double DQN picks with these).
+      double_dqn: pick the action with the online network, value it with the target.
+
+    Returns:
+      (B,) targets.
+    """
+    if double_dqn:
+        best = jnp.argmax(next_q_online, axis=-1)
+        bootstrap = jnp.take_along_axis(next_q_target, best[:, None], axis=-1)[:, 0]
+    else:
+        bootstrap = jnp.max(next_q_target, axis=-1)
+    return reward + discount * bootstrap
+
+
+def soft_update(target: dict, online: dict, tau: float) -> dict:
+    """target <- tau * online + (1 - tau) * target (a hard copy when tau = 1)."""
+    return optax.incremental_update(online, target, tau)
+
+
+# Factories ---------------------------------------------------------------------
+def make_act(network: QNetwork) -> Callable:
+    """``act(params, obs, key, eps) -> actions``: epsilon-greedy over a batch."""
+
+    def act(params, obs, key, eps):
+        q = network.apply(params, obs)
+        greedy = jnp.argmax(q, axis=-1)
+        k_explore, k_random = jax.random.split(key)
+        explore = jax.random.uniform(k_explore, greedy.shape) < eps
+        random_actions = jax.random.randint(k_random, greedy.shape, 0, NUM_ACTIONS)
+        return jnp.where(explore, random_actions, greedy).astype(jnp.int32)
+
+    return act
+
+
+def make_update_step(cfg: TrainConfig, network: QNetwork, optimizer: optax.GradientTransformation) -> Callable:
+    """``update(train_state, batch) -> (train_state, metrics)``: one gradient step."""
+
+    def loss_fn(params, target_params, batch: replay_lib.Batch):
+        q = network.apply(params, batch.obs)
+        q_taken = jnp.take_along_axis(q, batch.action[:, None], axis=-1)[:, 0]
+        next_target = network.apply(target_params, batch.next_obs)
+        next_online = network.apply(params, batch.next_obs) if cfg.double_dqn else next_target
+        target = jax.lax.stop_gradient(
+            td_targets(batch.reward, batch.discount, next_target, next_online, cfg.double_dqn)
+        )
+        err = q_taken - target
+        if cfg.loss == "huber":
+            per_sample = optax.huber_loss(err, delta=cfg.huber_delta)
+        else:
+            per_sample = 0.5 * err**2
+        loss = jnp.sum(batch.weight * per_sample) / jnp.maximum(jnp.sum(batch.weight), 1.0)
+        return loss, jnp.mean(q_taken)
+
+    def update(state: TrainState, batch: replay_lib.Batch):
+        (loss, q_mean), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params, state.target_params, batch)
+        updates, opt_state = optimizer.update(grads, state.opt_state, state.params)
+        params = optax.apply_updates(state.params, updates)
+        count = state.updates + 1
+        target_params = jax.lax.cond(
+            count % cfg.target_update_period == 0,
+            lambda: soft_update(state.target_params, params, cfg.target_tau),
+            lambda: state.target_params,
+        )
+        new_state = TrainState(params=params, target_params=target_params, opt_state=opt_state, updates=count)
+        return new_state, {"loss": loss, "q_mean": q_mean, "grad_norm": optax.global_norm(grads)}
+
+    return update
+
+
+def learning_reward(cfg: TrainConfig, before: EnvState, after: EnvState) -> jax.Array:
+    """What the learner is trained on: the scaled task reward plus distance shaping.
+
+    The shaping is F = gamma Phi(s') - Phi(s) with Phi = -k d, the drone-source
+    distance, at every state including the last of an episode.  Over an episode
+    it sums to k (d_0 - gamma^T d_T): a bonus for ending close to the source
+    (reaching it), a penalty for crashing far away.  Setting Phi = 0 at
+    terminal states instead would make it exactly policy-invariant (Ng et al.
+    1999) but pays k d for every crash, which early learning happily exploits.
+    The task's reward, and every reported return, is not touched.
+    """
+    shaping = cfg.distance_shaping * (before.distance_m - cfg.gamma * after.metrics["distance_m"])
+    return cfg.reward_scale * after.reward + shaping
+
+
+METRIC_SUMS = ("episodes", "return_sum", "successes", "collisions", "nonfinite")
+
+
+def make_iteration(config: Config, vec: AutoResetVecEnv, network: QNetwork, optimizer) -> Callable:
+    """``iteration(carry, _) -> (carry, metrics)``: act, step, store, update."""
+    cfg = config.train
+    act = make_act(network)
+    update = make_update_step(cfg, network, optimizer)
+
+    def learn(train: TrainState, replay: replay_lib.ReplayState, key: jax.Array):
+        def one(carry, k):
+            train = carry
+            batch = replay_lib.sample(replay, k, cfg.batch_size, cfg.n_step, cfg.gamma)
+            return update(train, batch)
+
+        train, metrics = jax.lax.scan(one, train, jax.random.split(key, cfg.updates_per_iteration))
+        return train, jax.tree.map(jnp.mean, metrics)
+
+    def skip(train, replay, key):
+        zero = jnp.zeros(())
+        return train, {"loss": zero, "q_mean": zero, "grad_norm": zero}
+
+    def iteration(carry: Carry, _):
+        key, k_act, k_learn = jax.random.split(carry.key, 3)
+        eps = epsilon(carry.iteration, cfg.eps_max, cfg.eps_min, cfg.eps_stop_decay)
+        actions = act(carry.train.params, carry.env.obs, k_act, eps)
+        env = vec.step(carry.env, actions)
+        done = env.terminated | env.truncated
+        replay = replay_lib.add(
+            carry.replay, carry.env.obs, actions, learning_reward(cfg, carry.env, env), env.terminated, done
+        )
+        learning = carry.iteration >= cfg.learning_starts
+        train, learn_metrics = jax.lax.cond(learning, learn, skip, carry.train, replay, k_learn)
+        f = jnp.float32
+        metrics = {
+            "episodes": jnp.sum(done).astype(f),
+            "return_sum": jnp.sum(jnp.where(done, env.metrics["episode_return"], 0.0)),
+            "successes": jnp.sum(done * env.metrics["success"]),
+            "collisions": jnp.sum(done * env.metrics["collision"]),
+            "nonfinite": jnp.sum(env.metrics["nonfinite"]),
+            "learning": learning.astype(f),
+            **learn_metrics,
+        }
+        return Carry(train=train, replay=replay, env=env, key=key, iteration=carry.iteration + 1), metrics
+
+    return iteration
+
+
+@dataclasses.dataclass
+class Trainer:
+    """The pieces of one training run, built from a config by ``make_train``."""
+
+    config: Config
+    env: SourceSeekEnv
+    vec: AutoResetVecEnv
+    network: QNetwork
+    optimizer: optax.GradientTransformation
+    init: Callable  # key -> Carry
+    run_epoch: Callable  # Carry -> (Carry, epoch metrics)
+    train: Callable  # key -> (Carry, per-epoch metrics)
+
+    def epsilon_at(self, iteration: int) -> float:
+        t = self.config.train
+        return float(epsilon(iteration, t.eps_max, t.eps_min, t.eps_stop_decay))
+
+    def learning_rate_at(self, updates: int) -> float:
+        return float(learning_rate_schedule(self.config.train)(updates))
+
+
+def summarize_epoch(metrics: dict) -> dict:
+    """Sums the episode counters over an epoch's iterations; averages the losses."""
+    out = {k: jnp.sum(metrics[k], axis=-1) for k in METRIC_SUMS}
+    learning = metrics["learning"]
+    denom = jnp.maximum(jnp.sum(learning, axis=-1), 1.0)
+    for k in ("loss", "q_mean", "grad_norm"):
+        out[k] = jnp.sum(metrics[k] * learning, axis=-1) / denom
+    return out
+
+
+def make_train(config: Config) -> Trainer:
+    """Builds the pure functions of a run.
+
+    ``init(key)`` gives the starting ``Carry``; ``run_epoch(carry)`` scans one
+    epoch; ``train(key)`` runs ``epochs`` epochs.  With ``num_seeds`` > 1 every
+    function works on a leading seed axis (``vmap``), seed i using
+    ``fold_in(key, i)``.
+    """
+    env = SourceSeekEnv(config.env)
+    vec = AutoResetVecEnv(env)
+    network = make_network(config)
+    optimizer = make_optimizer(config.train)
+    iteration = make_iteration(config, vec, network, optimizer)
+    cfg = config.train
+
+    def init_one(key: jax.Array) -> Carry:
+        k_params, k_env, k_loop = jax.random.split(key, 3)
+        env_state = vec.reset(jax.random.split(k_env, config.env.num_envs))
+        params = network.init(k_params, env_state.obs[:1])
+        train = TrainState(
+            params=params,
+            target_params=params,
+            opt_state=optimizer.init(params),
+            updates=jnp.zeros((), jnp.int32),
+        )
+        replay = replay_lib.init(config.replay_rows, config.env.num_envs, config.env.obs_size)
+        return Carry(train=train, replay=replay, env=env_state, key=k_loop, iteration=jnp.zeros((), jnp.int32))
+
+    def epoch_one(carry: Carry):
+        carry, metrics = jax.lax.scan(iteration, carry, None, length=cfg.iterations_per_epoch)
+        return carry, summarize_epoch(metrics)
+
+    if cfg.num_seeds == 1:
+        init, run_epoch = init_one, epoch_one
+    else:
+
+        def init(key):
+            return jax.vmap(init_one)(jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(cfg.num_seeds)))
+
+        run_epoch = jax.vmap(epoch_one)
+
+    def train(key: jax.Array):
+        carry = init(key)
+        return jax.lax.scan(lambda c, _: run_epoch(c), carry, None, length=cfg.epochs)
+
+    return Trainer(
+        config=config,
+        env=env,
+        vec=vec,
+        network=network,
+        optimizer=optimizer,
+        init=init,
+        run_epoch=run_epoch,
+        train=train,
+    )

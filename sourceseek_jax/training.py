@@ -1,0 +1,135 @@
+"""The Python loop around the jitted epochs: logs, progress, checkpoints, plots."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from sourceseek_jax import replay as replay_lib
+from sourceseek_jax.checkpoint import CheckpointError, Checkpointer
+from sourceseek_jax.config import Config
+from sourceseek_jax.dqn import Trainer, make_train
+
+#: Fields of metrics.jsonl that measure wall-clock time; the only ones that
+#: differ between two runs of the same config and seed on the same machine.
+TIMING_FIELDS = ("env_steps_per_s", "wall_time_s")
+
+
+def epoch_record(trainer: Trainer, epoch: int, metrics: dict, seconds: float) -> dict:
+    """One line of metrics.jsonl after ``epoch`` (1-based) completed epochs."""
+    cfg = trainer.config
+    iterations = epoch * cfg.train.iterations_per_epoch
+    m = {k: np.asarray(v, np.float64) for k, v in metrics.items()}
+    episodes = m["episodes"]
+    per_episode = np.maximum(episodes, 1.0)
+
+    def value(x):
+        x = np.round(np.asarray(x, np.float64), 6)
+        return x.tolist() if x.ndim else float(x)
+
+    env_steps = iterations * cfg.env.num_envs * cfg.train.num_seeds
+    return {
+        "epoch": epoch,
+        "iterations": iterations,
+        "env_steps": env_steps,
+        "updates": max(0, iterations - cfg.train.learning_starts) * cfg.train.updates_per_iteration,
+        "episodes": value(episodes),
+        "mean_return": value(np.where(episodes > 0, m["return_sum"] / per_episode, np.nan)),
+        "success_rate": value(m["successes"] / per_episode),
+        "collision_rate": value(m["collisions"] / per_episode),
+        "loss": value(m["loss"]),
+        "q_mean": value(m["q_mean"]),
+        "nonfinite_resets": value(m["nonfinite"]),
+        "epsilon": round(trainer.epsilon_at(iterations - 1), 6),
+        "learning_rate": trainer.learning_rate_at(
+            max(0, iterations - cfg.train.learning_starts) * cfg.train.updates_per_iteration
+        ),
+        "env_steps_per_s": round(cfg.train.iterations_per_epoch * cfg.env.num_envs * cfg.train.num_seeds / seconds, 1),
+        "wall_time_s": round(seconds, 3),
+    }
+
+
+def read_metrics(path: Path, upto_epoch: int | None = None) -> list[dict]:
+    if not path.is_file():
+        return []
+    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    return [r for r in rows if upto_epoch is None or r["epoch"] <= upto_epoch]
+
+
+def run_training(config: Config, run_dir: Path, resume: bool, progress: bool, interrupt) -> int:
+    """Trains ``config`` in ``run_dir``; returns the process exit code."""
+    from tqdm import tqdm
+
+    from sourceseek_jax.plots import plot_training
+
+    cfg = config.train
+    print(f"run directory: {run_dir}")
+    trainer = make_train(config)
+    checkpointer = Checkpointer(run_dir, keep=cfg.keep_checkpoints)
+    key = jax.random.key(cfg.seed)
+    if resume:
+        try:
+            start_epoch, carry = checkpointer.restore(trainer.init, key)
+        except CheckpointError as err:
+            print(f"train.py: error: {err}", file=sys.stderr)
+            return 2
+        print(f"resumed from epoch {start_epoch} of {cfg.epochs}")
+    else:
+        start_epoch, carry = 0, jax.jit(trainer.init)(key)
+    rows = read_metrics(run_dir / "metrics.jsonl", upto_epoch=start_epoch)
+    (run_dir / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+
+    replay0 = carry.replay if cfg.num_seeds == 1 else jax.tree.map(lambda x: x[0], carry.replay)
+    obs_bytes = config.env.obs_size * 4
+    per_transition = replay_lib.bytes_per_transition(replay0)
+    print(
+        f"replay: {cfg.replay_capacity} transitions, {per_transition:.1f} bytes each "
+        f"({per_transition / (obs_bytes + 1 + 4 + 2):.3f} x one observation + action, reward, flags)"
+    )
+    started = time.perf_counter()
+    epoch_fn = jax.jit(trainer.run_epoch, donate_argnums=0).lower(carry).compile()
+    print(f"compiled one epoch in {time.perf_counter() - started:.1f} s")
+
+    bar = tqdm(total=cfg.epochs, initial=start_epoch, disable=not progress, unit="epoch", dynamic_ncols=True)
+    epoch = start_epoch
+    try:
+        with (run_dir / "metrics.jsonl").open("a") as log:
+            while epoch < cfg.epochs:
+                t0 = time.perf_counter()
+                carry, metrics = epoch_fn(carry)
+                metrics = jax.device_get(metrics)
+                epoch += 1
+                record = epoch_record(trainer, epoch, metrics, time.perf_counter() - t0)
+                log.write(json.dumps(record) + "\n")
+                log.flush()
+                bar.update(1)
+                bar.set_postfix(
+                    steps_s=f"{record['env_steps_per_s']:.0f}",
+                    success=_short(record["success_rate"]),
+                    ret=_short(record["mean_return"]),
+                    loss=_short(record["loss"]),
+                    eps=f"{record['epsilon']:.2f}",
+                )
+                if epoch % cfg.checkpoint_every_epochs == 0 or epoch == cfg.epochs or interrupt.requested:
+                    checkpointer.save(epoch, carry)
+                if interrupt.requested:
+                    break
+    finally:
+        bar.close()
+        checkpointer.close()
+    plot_training(read_metrics(run_dir / "metrics.jsonl"), run_dir)
+    if epoch < cfg.epochs:
+        print(f"stopped after epoch {epoch} of {cfg.epochs}; continue with: python train.py --resume {run_dir}")
+    else:
+        print(f"done: {epoch} epochs; evaluate with: python -m sourceseek_jax.evaluate --run {run_dir}")
+    return 0
+
+
+def _short(x) -> str:
+    x = np.nanmean(np.asarray(x, np.float64)) if np.size(x) else np.nan
+    return f"{x:.3g}"
