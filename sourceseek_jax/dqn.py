@@ -156,7 +156,7 @@ def make_update_step(cfg: TrainConfig, network: QNetwork, optimizer: optax.Gradi
             lambda: state.target_params,
         )
         new_state = TrainState(params=params, target_params=target_params, opt_state=opt_state, updates=count)
-        return new_state, {"loss": loss, "q_mean": q_mean, "grad_norm": optax.global_norm(grads)}
+        return new_state, {"loss": loss, "q_mean": q_mean, "grad_norm": optax.tree.norm(grads)}
 
     return update
 
@@ -237,6 +237,13 @@ class Trainer:
     run_epoch: Callable  # Carry -> (Carry, epoch metrics)
     train: Callable  # key -> (Carry, per-epoch metrics)
 
+    def root_key(self) -> jax.Array:
+        """The key ``init`` takes: ``key(seed)``, or ``key(seed + i)`` for seed i of a batch."""
+        t = self.config.train
+        if t.num_seeds == 1:
+            return jax.random.key(t.seed)
+        return jax.vmap(jax.random.key)(t.seed + jnp.arange(t.num_seeds))
+
     def epsilon_at(self, iteration: int) -> float:
         t = self.config.train
         return float(epsilon(iteration, t.eps_max, t.eps_min, t.eps_stop_decay))
@@ -260,8 +267,9 @@ def make_train(config: Config) -> Trainer:
 
     ``init(key)`` gives the starting ``Carry``; ``run_epoch(carry)`` scans one
     epoch; ``train(key)`` runs ``epochs`` epochs.  With ``num_seeds`` > 1 every
-    function works on a leading seed axis (``vmap``), seed i using
-    ``fold_in(key, i)``.
+    function works on a leading seed axis (``vmap``) and takes one key per
+    seed (``Trainer.root_key``), so seed i of a batch is the run ``--seed
+    seed+i`` alone.
     """
     env = SourceSeekEnv(config.env)
     vec = AutoResetVecEnv(env)
@@ -290,11 +298,7 @@ def make_train(config: Config) -> Trainer:
     if cfg.num_seeds == 1:
         init, run_epoch = init_one, epoch_one
     else:
-
-        def init(key):
-            return jax.vmap(init_one)(jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(cfg.num_seeds)))
-
-        run_epoch = jax.vmap(epoch_one)
+        init, run_epoch = jax.vmap(init_one), jax.vmap(epoch_one)
 
     def train(key: jax.Array):
         carry = init(key)

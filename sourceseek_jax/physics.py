@@ -133,7 +133,10 @@ def rotor_thrusts(params: ControllerParams, qpos: jax.Array, qvel: jax.Array, ve
     accel_xy = accel[:2] * jnp.minimum(1.0, params.accel_max_xy / jnp.maximum(horizontal, 1e-6))
     accel_z = jnp.clip(accel[2], -params.accel_max_z, params.accel_max_z)
     force = params.mass_kg * jnp.concatenate([accel_xy, jnp.array([accel_z + GRAVITY_MPS2])])
-    thrust = jnp.maximum(force @ rot[:, 2], 0.0)
+    # Collective thrust that delivers the wanted vertical force at the current
+    # tilt: projecting the force on the body axis instead lets a drone that
+    # keeps turning sink a few cm per control step.
+    thrust = jnp.maximum(force[2] / jnp.maximum(rot[2, 2], 0.5), 0.0)
     # Desired attitude: body z along the force, body x keeping heading 0.
     b3 = force / jnp.linalg.norm(force)
     b2 = jnp.cross(b3, jnp.array([1.0, 0.0, 0.0]))

@@ -23,7 +23,7 @@ def plot_training(rows: list[dict], run_dir: Path) -> list[Path]:
         ("loss", "loss.png", "TD loss"),
         ("success_rate", "success.png", "success rate of finished episodes"),
     ):
-        y = np.array([np.atleast_1d(r[field]) for r in rows], np.float64)
+        y = np.array([[np.nan if v is None else v for v in np.atleast_1d(r[field])] for r in rows], np.float64)
         fig, ax = plt.subplots(figsize=(6, 3.5), dpi=110)
         for seed in range(y.shape[1]):
             ax.plot(x, y[:, seed], lw=1.2, label=f"seed {seed}" if y.shape[1] > 1 else None)
@@ -40,3 +40,73 @@ def plot_training(rows: list[dict], run_dir: Path) -> list[Path]:
         tmp.replace(path)
         out.append(path)
     return out
+
+
+def _save(fig, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
+
+
+def plot_trajectories(env_config, worlds, paths: dict, path: Path) -> Path:
+    """Top-down view of a few worlds: trunks, source, heat contours, every policy's path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from sourceseek_jax.sensing import signal_strength
+
+    n = worlds.obs.shape[0]
+    half = env_config.arena_size_m / 2
+    fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 4.4), dpi=110, squeeze=False)
+    grid = np.linspace(-half, half, 160)
+    gx, gy = np.meshgrid(grid, grid)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for w, ax in enumerate(axes[0]):
+        src = np.asarray(worlds.source_pos[w])
+        d = np.sqrt((gx - src[0]) ** 2 + (gy - src[1]) ** 2 + (env_config.start_altitude_m - src[2]) ** 2)
+        field = signal_strength(d, env_config.signal_gain, env_config.signal_offset)
+        ax.contourf(gx, gy, np.log(field), levels=14, cmap="inferno", alpha=0.35)
+        for xy, r, on in zip(worlds.forest.xy[w], worlds.forest.radius[w], worlds.forest.active[w], strict=True):
+            if on:
+                ax.add_patch(plt.Circle(xy, r, color="saddlebrown"))
+        ax.add_patch(plt.Circle(src[:2], env_config.goal_radius_m, fill=False, ls="--", color="red"))
+        ax.plot(*src[:2], "r*", ms=12)
+        start = np.asarray(worlds.start_pos[w])
+        ax.plot(*start[:2], "ko", ms=5)
+        for i, (name, res) in enumerate(paths.items()):
+            pos = np.asarray(res["positions"])[:, w]
+            ax.plot(pos[:, 0], pos[:, 1], lw=1.3, color=colours[i % len(colours)], label=name)
+        ax.set_xlim(-half, half)
+        ax.set_ylim(-half, half)
+        ax.set_aspect("equal")
+        ax.set_title(f"world {w}", fontsize=9)
+    axes[0][0].legend(fontsize=7, loc="lower left")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_success_vs_trees(sweep: dict, path: Path) -> Path:
+    """Success rate against the number of trees, one line per policy."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    trees = sorted(sweep)
+    names = list(sweep[trees[0]])
+    fig, ax = plt.subplots(figsize=(5.5, 3.6), dpi=110)
+    for name in names:
+        ax.plot(trees, [sweep[t][name] for t in trees], "o-", label=name)
+    ax.set_xlabel("trees in the 40 m x 40 m arena")
+    ax.set_ylabel("success rate")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, path)

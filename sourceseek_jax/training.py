@@ -29,8 +29,10 @@ def epoch_record(trainer: Trainer, epoch: int, metrics: dict, seconds: float) ->
     per_episode = np.maximum(episodes, 1.0)
 
     def value(x):
+        """Plain floats (a list per seed); None where there is nothing to average."""
         x = np.round(np.asarray(x, np.float64), 6)
-        return x.tolist() if x.ndim else float(x)
+        clean = np.where(np.isfinite(x), x, None)
+        return clean.tolist() if x.ndim else (float(x) if np.isfinite(x) else None)
 
     env_steps = iterations * cfg.env.num_envs * cfg.train.num_seeds
     return {
@@ -71,7 +73,7 @@ def run_training(config: Config, run_dir: Path, resume: bool, progress: bool, in
     print(f"run directory: {run_dir}")
     trainer = make_train(config)
     checkpointer = Checkpointer(run_dir, keep=cfg.keep_checkpoints)
-    key = jax.random.key(cfg.seed)
+    key = trainer.root_key()
     if resume:
         try:
             start_epoch, carry = checkpointer.restore(trainer.init, key)
@@ -131,5 +133,5 @@ def run_training(config: Config, run_dir: Path, resume: bool, progress: bool, in
 
 
 def _short(x) -> str:
-    x = np.nanmean(np.asarray(x, np.float64)) if np.size(x) else np.nan
-    return f"{x:.3g}"
+    values = [v for v in np.atleast_1d(np.asarray(x, dtype=object)) if v is not None]
+    return f"{np.mean(np.asarray(values, np.float64)):.3g}" if values else "-"
