@@ -11,7 +11,7 @@ $(VENV)/.installed: pyproject.toml
 	$(PY) -m pip install -q -e '.[dev]'
 	touch $@
 
-.PHONY: install train test lint bench
+.PHONY: install train test lint bench evaluate
 install: $(VENV)/.installed
 
 train: $(VENV)/.installed
@@ -25,3 +25,7 @@ lint: $(VENV)/.installed
 
 bench: $(VENV)/.installed
 	$(PY) benchmarks/env_throughput.py
+	$(PY) benchmarks/train_throughput.py
+
+evaluate: $(VENV)/.installed
+	$(PY) -m sourceseek_jax.evaluate --run $(RUN) --plots

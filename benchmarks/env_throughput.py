@@ -116,7 +116,9 @@ def main(argv=None):
     print(f"{'  = physics steps inside the env':<44}{env_sps * cfg.substeps:>12,.0f}")
     print(f"{'MJX physics alone (same model)':<44}{mjx_pps:>12,.0f}")
     print(f"{'C MuJoCo rollout, ' + str(threads) + ' threads':<44}{c_pps:>12,.0f}")
-    print(f"env physics / C MuJoCo: {result['env_vs_c_mujoco']:.2f}x   MJX / C MuJoCo: {result['mjx_vs_c_mujoco']:.2f}x")
+    print(
+        f"env physics / C MuJoCo: {result['env_vs_c_mujoco']:.2f}x   MJX / C MuJoCo: {result['mjx_vs_c_mujoco']:.2f}x"
+    )
     verdict = "meets" if env_sps >= 25000 else "MISSES"
     print(f"target >= 25,000 env steps/s at 512 worlds: {verdict} ({env_sps:,.0f})")
 

@@ -245,5 +245,6 @@ def main(argv: list[str] | None = None) -> int:
     from sourceseek_jax.training import run_training  # heavy imports after the input is checked
 
     with _Interrupt() as interrupt:
-        return run_training(config, run_dir, resume=bool(args.resume), progress=not args.no_progress,
-                            interrupt=interrupt)
+        return run_training(
+            config, run_dir, resume=bool(args.resume), progress=not args.no_progress, interrupt=interrupt
+        )

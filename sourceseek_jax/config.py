@@ -71,6 +71,9 @@ class EnvConfig:
     depth_elevations: int = param(1, "E: elevations of the depth ring")
     depth_elevation_span_deg: float = param(60.0, "span of the elevations when E > 1, degrees")
     depth_max_range_m: float = param(10.0, "range of the depth rays, m")
+    depth_mode: str = param(
+        "sector", "sector: nearest trunk in each azimuth sector (a min-pooled depth panorama); ray: thin rays"
+    )
 
     def __post_init__(self):
         _require(self.num_envs >= 1, "num_envs", "an integer >= 1", self.num_envs)
@@ -151,6 +154,7 @@ class EnvConfig:
             self.depth_elevation_span_deg,
         )
         _require(self.depth_max_range_m > 0, "depth_max_range_m", "> 0", self.depth_max_range_m)
+        _require(self.depth_mode in ("sector", "ray"), "depth_mode", "one of sector, ray", self.depth_mode)
         capacity = self.forest_capacity
         _require(
             self.num_trees <= capacity,
@@ -221,7 +225,7 @@ class TrainConfig:
 
     seed: int = param(0, "PRNG seed of the run")
     num_seeds: int = param(1, "independent seeds trained at once with vmap")
-    epochs: int = param(60, "epochs to train")
+    epochs: int = param(160, "epochs to train")
     iterations_per_epoch: int = param(100, "iterations per epoch (one scan chunk)")
     replay_capacity: int = param(524288, "transitions the replay holds")
     batch_size: int = param(512, "transitions per gradient update")
@@ -248,7 +252,7 @@ class TrainConfig:
     conv_features: tuple[int, ...] = param((16, 32, 16), "channels of the depth-ring conv layers")
     hidden: tuple[int, ...] = param((512, 64), "dense widths after the concatenation")
     dueling: bool = param(False, "dueling Q head")
-    layer_norm: bool = param(False, "layer norm after each dense layer")
+    layer_norm: bool = param(True, "layer norm after each dense layer")
     checkpoint_every_epochs: int = param(10, "epochs between checkpoints (and one at the end)")
     keep_checkpoints: int = param(3, "checkpoints kept")
 
@@ -339,6 +343,7 @@ def seed_config() -> Config:
             max_grad_norm=0.0,
             conv_features=(64, 128, 64),
             hidden=(512, 64),
+            layer_norm=False,
         ),
     )
 

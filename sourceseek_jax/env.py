@@ -12,7 +12,8 @@ slice                       size         content
 ``velocity``                3            drone velocity, world frame, m/s
 ``altitude``                1            height above the ground, m
 ``depth``                   A E          range to trunk or ground / max range,
-                                         azimuth-major, azimuth 0 along +x
+                                         azimuth-major, azimuth 0 along +x;
+                                         per azimuth sector (``depth_mode``)
 ==========================  ===========  =======================================
 
 Nothing in it gives away the source position.
@@ -24,7 +25,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
-
 
 from sourceseek_jax.config import NUM_ACTIONS, EnvConfig
 from sourceseek_jax.forest import Forest, cast_rays, ray_directions, sample_forest, trunk_collision
@@ -124,7 +124,8 @@ class SourceSeekEnv:
 
     # ------------------------------------------------------------------
     def _observe(self, pos, velocity, signal, signal_history, action_history, forest) -> jax.Array:
-        depth = cast_rays(pos, self.ray_directions, forest, self.config.depth_max_range_m)
+        half_width = np.pi / self.config.depth_azimuths if self.config.depth_mode == "sector" else 0.0
+        depth = cast_rays(pos, self.ray_directions, forest, self.config.depth_max_range_m, half_width)
         one_hot = jax.nn.one_hot(action_history, NUM_ACTIONS).reshape(-1)  # -1 gives zeros
         return jnp.concatenate(
             [

@@ -152,17 +152,17 @@ def evaluate_policies(env_config: EnvConfig, policies: dict[str, Policy], episod
 def format_table(rows: dict) -> str:
     head = f"{'policy':<18}{'success':>20}{'collision':>20}{'timeout':>9}{'mean st':>9}{'median st':>10}{'path eff':>9}"
     lines = [head, "-" * len(head)]
+
+    def rate(r, k):
+        lo, hi = r[f"{k}_rate_ci95"]
+        return f"{r[f'{k}_rate']:.3f} [{lo:.3f},{hi:.3f}]"
+
+    def num(v, fmt):
+        return format(v, fmt) if v is not None else "-"
+
     for name, r in rows.items():
-
-        def rate(k):
-            lo, hi = r[f"{k}_rate_ci95"]
-            return f"{r[f'{k}_rate']:.3f} [{lo:.3f},{hi:.3f}]"
-
-        def num(v, fmt):
-            return format(v, fmt) if v is not None else "-"
-
         lines.append(
-            f"{name:<18}{rate('success'):>20}{rate('collision'):>20}{r['timeout_rate']:>9.3f}"
+            f"{name:<18}{rate(r, 'success'):>20}{rate(r, 'collision'):>20}{r['timeout_rate']:>9.3f}"
             f"{num(r['mean_steps_to_source'], '.1f'):>9}{num(r['median_steps_to_source'], '.1f'):>10}"
             f"{num(r['path_efficiency'], '.3f'):>9}"
         )
@@ -199,9 +199,13 @@ def main(argv=None) -> int:
     for field in dataclasses.fields(EnvConfig):
         if field.name in ("num_envs", "scene_path"):
             continue
-        parser.add_argument("--" + field.name.replace("_", "-"), dest=f"env.{field.name}",
-                            type=type(field.default), default=argparse.SUPPRESS,
-                            help=f"world override: {field.metadata.get('help', '')}")
+        parser.add_argument(
+            "--" + field.name.replace("_", "-"),
+            dest=f"env.{field.name}",
+            type=type(field.default),
+            default=argparse.SUPPRESS,
+            help=f"world override: {field.metadata.get('help', '')}",
+        )
     try:
         args = parser.parse_args(argv)
         if args.episodes < 1:
@@ -223,7 +227,9 @@ def main(argv=None) -> int:
     if not args.no_baselines:
         policies.update(baseline_policies(env_config))
     rows = evaluate_policies(env_config, policies, args.episodes, args.eval_seed)
-    print(f"run {run_dir}, checkpoint after epoch {epoch}, {args.episodes} held-out worlds (eval seed {args.eval_seed})")
+    print(
+        f"run {run_dir}, checkpoint after epoch {epoch}, {args.episodes} held-out worlds (eval seed {args.eval_seed})"
+    )
     print(format_table(rows))
     report = {
         "schema_version": SCHEMA_VERSION,
@@ -239,8 +245,10 @@ def main(argv=None) -> int:
 
         env = SourceSeekEnv(env_config)
         keys = eval_keys(args.eval_seed, 4)
-        paths = {name: jax.device_get(jax.jit(lambda k, p=p: rollout(env, p, k, record_path=True))(keys))
-                 for name, p in policies.items()}
+        paths = {
+            name: jax.device_get(jax.jit(lambda k, p=p: rollout(env, p, k, record_path=True))(keys))
+            for name, p in policies.items()
+        }
         worlds = jax.device_get(jax.vmap(env.reset)(keys))
         report["plots"] = [str(plot_trajectories(env_config, worlds, paths, run_dir / "trajectories.png"))]
         sweep = {}

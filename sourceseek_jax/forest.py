@@ -50,16 +50,10 @@ def sample_forest(key: jax.Array, config: EnvConfig, start_xy: jax.Array, source
     lower = -config.arena_size_m / 2 + ij * cell + margin
     room = max(cell - 2 * margin, 0.0)
     xy = jnp.asarray(lower, jnp.float32) + room * jax.random.uniform(k_jitter, (n_cells, 2))
-    radius = jax.random.uniform(
-        k_radius, (n_cells,), minval=config.tree_radius_min_m, maxval=config.tree_radius_max_m
-    )
-    height = jax.random.uniform(
-        k_height, (n_cells,), minval=config.tree_height_min_m, maxval=config.tree_height_max_m
-    )
+    radius = jax.random.uniform(k_radius, (n_cells,), minval=config.tree_radius_min_m, maxval=config.tree_radius_max_m)
+    height = jax.random.uniform(k_height, (n_cells,), minval=config.tree_height_min_m, maxval=config.tree_height_max_m)
     clear = config.keep_out_m + radius
-    allowed = (jnp.linalg.norm(xy - start_xy, axis=-1) >= clear) & (
-        jnp.linalg.norm(xy - source_xy, axis=-1) >= clear
-    )
+    allowed = (jnp.linalg.norm(xy - start_xy, axis=-1) >= clear) & (jnp.linalg.norm(xy - source_xy, axis=-1) >= clear)
     priority = jax.random.uniform(k_order, (n_cells,)) + jnp.where(allowed, 0.0, 2.0)
     _, chosen = jax.lax.top_k(-priority, config.num_trees)
     return Forest(xy=xy[chosen], radius=radius[chosen], height=height[chosen], active=allowed[chosen])
@@ -100,35 +94,48 @@ def ray_directions(config: EnvConfig) -> np.ndarray:
     return dirs.reshape(-1, 3).astype(np.float32)
 
 
-def cast_rays(origin: jax.Array, directions: jax.Array, forest: Forest, max_range_m: float) -> jax.Array:
-    """Distance along each ray to the first trunk or the ground, capped at ``max_range_m``.
+def cast_rays(
+    origin: jax.Array, directions: jax.Array, forest: Forest, max_range_m: float, sector_half_width_rad: float = 0.0
+) -> jax.Array:
+    """Distance along each direction to the first trunk or the ground, capped at ``max_range_m``.
+
+    With ``sector_half_width_rad`` = 0 every direction is a thin ray.  With a
+    positive half width each direction stands for an azimuth sector of that
+    half width, as a column of a min-pooled panoramic depth image: a trunk
+    whose silhouette overlaps the sector reports its nearest surface
+    (horizontal distance ``D - r``), so a thin trunk cannot hide between rays.
 
     Args:
-      origin: (3,) ray origin, metres.
+      origin: (3,) origin, metres.
       directions: (R, 3) unit directions.
       forest: the trunks.
-      max_range_m: range returned when nothing is hit.
+      max_range_m: range returned when nothing is seen.
+      sector_half_width_rad: azimuth half width of each sector; 0 for rays.
 
     Returns:
-      (R,) distances in metres.
+      (R,) distances in metres along the direction.
     """
     horiz = jnp.linalg.norm(directions[:, :2], axis=-1)  # (R,)
     u = directions[:, :2] / jnp.maximum(horiz, 1e-9)[:, None]
-    rel = origin[:2] - forest.xy  # (T, 2)
-    b = u @ rel.T  # (R, T)
-    c = jnp.sum(rel * rel, -1) - forest.radius**2  # (T,)
-    disc = b * b - c
-    s = jnp.maximum(-b - jnp.sqrt(jnp.maximum(disc, 0.0)), 0.0)  # horizontal distance to entry
+    rel = origin[:2] - forest.xy  # (T, 2), trunk centre to origin
+    if sector_half_width_rad > 0:
+        centre_dist = jnp.linalg.norm(rel, axis=-1)  # (T,)
+        to_trunk = -rel / jnp.maximum(centre_dist, 1e-9)[:, None]
+        cos_angle = jnp.clip(u @ to_trunk.T, -1.0, 1.0)  # (R, T)
+        silhouette = jnp.arcsin(jnp.clip(forest.radius / jnp.maximum(centre_dist, 1e-9), 0.0, 1.0))
+        seen = jnp.arccos(cos_angle) <= sector_half_width_rad + silhouette
+        s = jnp.broadcast_to(jnp.maximum(centre_dist - forest.radius, 0.0), cos_angle.shape)
+        in_view = seen
+    else:
+        b = u @ rel.T  # (R, T)
+        c = jnp.sum(rel * rel, -1) - forest.radius**2  # (T,)
+        disc = b * b - c
+        root = jnp.sqrt(jnp.maximum(disc, 0.0))
+        s = jnp.maximum(-b - root, 0.0)  # horizontal distance to entry
+        in_view = (disc >= 0) & (-b + root >= 0)  # the trunk is not behind the origin
     t = s / jnp.maximum(horiz, 1e-9)[:, None]
     z_hit = origin[2] + t * directions[:, 2:3]
-    hit = (
-        forest.active
-        & (disc >= 0)
-        & (-b + jnp.sqrt(jnp.maximum(disc, 0.0)) >= 0)  # the trunk is not behind the origin
-        & (horiz[:, None] > 1e-6)
-        & (z_hit >= 0)
-        & (z_hit <= forest.height)
-    )
+    hit = forest.active & in_view & (horiz[:, None] > 1e-6) & (z_hit >= 0) & (z_hit <= forest.height)
     trunk_t = jnp.min(jnp.where(hit, t, max_range_m), axis=-1, initial=max_range_m)
     down = directions[:, 2] < 0
     ground_t = jnp.where(down, origin[2] / jnp.where(down, -directions[:, 2], 1.0), max_range_m)

@@ -69,7 +69,10 @@ class QNetwork(nn.Module):
             axis=-1,
         )
         depth = obs[..., lay["depth"]].reshape(obs.shape[:-1] + (cfg.depth_azimuths, cfg.depth_elevations))
-        return depth, flat
+        # A second channel that is 0 beyond 2 m and grows to 1 at contact, so the
+        # few centimetres that decide a collision are not a sliver of [0, 1].
+        proximity = jnp.maximum(0.0, 1.0 - depth * cfg.depth_max_range_m / 2.0)
+        return jnp.concatenate([depth, proximity], axis=-1), flat
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:

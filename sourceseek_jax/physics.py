@@ -28,9 +28,7 @@ with contextlib.redirect_stdout(io.StringIO()):
 
 GRAVITY_MPS2 = 9.81
 _SPEED_FLAGS = (
-    mujoco.mjtDisableBit.mjDSBL_CONTACT
-    | mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
-    | mujoco.mjtDisableBit.mjDSBL_EULERDAMP
+    mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_CONSTRAINT | mujoco.mjtDisableBit.mjDSBL_EULERDAMP
 )
 
 
@@ -86,9 +84,7 @@ def load_model(scene_path: str | os.PathLike, physics_dt_s: float) -> mujoco.MjM
 def controller_params(model: mujoco.MjModel) -> ControllerParams:
     """Reads mass, inertia and the rotor geometry from the model."""
     body = int(model.jnt_bodyid[0])
-    rotor_xy = np.stack(
-        [model.site_pos[model.actuator_trnid[i, 0], :2] - model.body_ipos[body, :2] for i in range(4)]
-    )
+    rotor_xy = np.stack([model.site_pos[model.actuator_trnid[i, 0], :2] - model.body_ipos[body, :2] for i in range(4)])
     yaw_gear = model.actuator_gear[:, 5]
     # Rows: collective thrust, roll torque (y * f), pitch torque (-x * f), yaw torque.
     mix = np.stack([np.ones(4), rotor_xy[:, 1], -rotor_xy[:, 0], yaw_gear])
@@ -114,7 +110,9 @@ def quat_to_mat(quat: jax.Array) -> jax.Array:
     )
 
 
-def rotor_thrusts(params: ControllerParams, qpos: jax.Array, qvel: jax.Array, velocity_setpoint: jax.Array) -> jax.Array:
+def rotor_thrusts(
+    params: ControllerParams, qpos: jax.Array, qvel: jax.Array, velocity_setpoint: jax.Array
+) -> jax.Array:
     """Cascaded controller: world velocity set-point to four rotor thrusts (N).
 
     Args:

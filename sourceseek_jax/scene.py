@@ -31,21 +31,48 @@ def world_mjcf(state: EnvState, scene_path: str | os.PathLike) -> str:
     drone.set("quat", " ".join(f"{v:.5f}" for v in qpos[3:7]))
     # Arms and rotors for the eye; the training scene leaves them out for speed.
     for sign in (1, -1):
-        ET.SubElement(drone, "geom", type="capsule", size="0.01", material="frame",
-                      fromto=f"-0.125 {-0.125 * sign} 0 0.125 {0.125 * sign} 0")
+        ET.SubElement(
+            drone,
+            "geom",
+            type="capsule",
+            size="0.01",
+            material="frame",
+            fromto=f"-0.125 {-0.125 * sign} 0 0.125 {0.125 * sign} 0",
+        )
     for x, y in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
-        ET.SubElement(drone, "geom", type="cylinder", size="0.06 0.005", material="rotor",
-                      pos=f"{0.125 * x} {0.125 * y} 0.02")
+        ET.SubElement(
+            drone, "geom", type="cylinder", size="0.06 0.005", material="rotor", pos=f"{0.125 * x} {0.125 * y} 0.02"
+        )
     forest = state.forest
     for i, (xy, r, h, on) in enumerate(
-        zip(np.asarray(forest.xy), np.asarray(forest.radius), np.asarray(forest.height), np.asarray(forest.active))
+        zip(
+            np.asarray(forest.xy),
+            np.asarray(forest.radius),
+            np.asarray(forest.height),
+            np.asarray(forest.active),
+            strict=True,
+        )
     ):
         if on:
-            ET.SubElement(world, "geom", name=f"trunk_{i}", type="cylinder", material="bark",
-                          size=f"{r:.3f} {h / 2:.3f}", pos=f"{xy[0]:.3f} {xy[1]:.3f} {h / 2:.3f}")
+            ET.SubElement(
+                world,
+                "geom",
+                name=f"trunk_{i}",
+                type="cylinder",
+                material="bark",
+                size=f"{r:.3f} {h / 2:.3f}",
+                pos=f"{xy[0]:.3f} {xy[1]:.3f} {h / 2:.3f}",
+            )
     src = np.asarray(state.source_pos)
-    ET.SubElement(world, "geom", name="source", type="capsule", material="person", size="0.2",
-                  fromto=f"{src[0]:.3f} {src[1]:.3f} 0.2 {src[0]:.3f} {src[1]:.3f} {max(src[2], 0.2) + 0.6:.3f}")
+    ET.SubElement(
+        world,
+        "geom",
+        name="source",
+        type="capsule",
+        material="person",
+        size="0.2",
+        fromto=f"{src[0]:.3f} {src[1]:.3f} 0.2 {src[0]:.3f} {src[1]:.3f} {max(src[2], 0.2) + 0.6:.3f}",
+    )
     ET.indent(root)
     return ET.tostring(root, encoding="unicode")
 

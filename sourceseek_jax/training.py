@@ -11,7 +11,7 @@ import jax
 import numpy as np
 
 from sourceseek_jax import replay as replay_lib
-from sourceseek_jax.checkpoint import CheckpointError, Checkpointer
+from sourceseek_jax.checkpoint import Checkpointer, CheckpointError
 from sourceseek_jax.config import Config
 from sourceseek_jax.dqn import Trainer, make_train
 

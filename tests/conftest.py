@@ -1,8 +1,10 @@
 import jax
+import jax.numpy as jnp
 import pytest
 
 from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.env import SourceSeekEnv
+from sourceseek_jax.forest import Forest
 
 # Run each pure function both as plain Python-on-JAX and compiled.
 JIT_VARIANTS = pytest.mark.parametrize("variant", [lambda f: f, jax.jit], ids=["eager", "jit"])
@@ -16,3 +18,15 @@ def env_config():
 @pytest.fixture(scope="session")
 def env(env_config):
     return SourceSeekEnv(env_config)
+
+
+def make_forest(xy, radius, height=20.0) -> Forest:
+    """A hand-built forest: trunk centres (T, 2) and scalar or per-trunk radius and height."""
+    xy = jnp.asarray(xy, jnp.float32).reshape(-1, 2)
+    n = xy.shape[0]
+    return Forest(
+        xy=xy,
+        radius=jnp.broadcast_to(jnp.asarray(radius, jnp.float32), (n,)),
+        height=jnp.broadcast_to(jnp.asarray(height, jnp.float32), (n,)),
+        active=jnp.ones((n,), bool),
+    )

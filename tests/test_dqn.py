@@ -129,8 +129,14 @@ def test_loss_ignores_zero_weight_samples(small):
     update = make_update_step(cfg.train, net, opt)
     state = TrainState(params=params, target_params=params, opt_state=opt.init(params), updates=jnp.int32(0))
     obs = jax.random.uniform(jax.random.key(5), (16, cfg.env.obs_size), minval=0.1)
-    base = replay_lib.Batch(obs=obs, action=jnp.zeros(16, jnp.int32), reward=jnp.ones(16),
-                            discount=jnp.zeros(16), next_obs=obs, weight=jnp.ones(16).at[8:].set(0.0))
+    base = replay_lib.Batch(
+        obs=obs,
+        action=jnp.zeros(16, jnp.int32),
+        reward=jnp.ones(16),
+        discount=jnp.zeros(16),
+        next_obs=obs,
+        weight=jnp.ones(16).at[8:].set(0.0),
+    )
     noisy = base.replace(reward=base.reward.at[8:].set(1e6))
     _, m1 = update(state, base)
     _, m2 = update(state, noisy)

@@ -218,3 +218,27 @@ def test_world_mjcf_loads_in_mujoco(env, env_config, tmp_path):
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     np.testing.assert_allclose(data.qpos[:3], np.asarray(state.data.qpos[:3]), atol=1e-4)
+
+
+def test_non_finite_physics_ends_the_episode_and_is_counted(env):
+    state = env.reset(jax.random.key(4))
+    broken = state.replace(data=state.data.replace(qvel=state.data.qvel.at[0].set(jnp.nan)))
+    after = jax.jit(env.step)(broken, jnp.int32(0))
+    assert bool(after.terminated) and float(after.metrics["nonfinite"]) == 1.0
+    assert float(after.metrics["collision"]) == 0.0 and float(after.reward) == 0.0
+    assert bool(jnp.all(jnp.isfinite(after.obs)))
+
+
+def test_turning_back_and_forth_holds_altitude(quad):
+    @jax.jit
+    def run():
+        data = quad.init_data(jnp.array([0.0, 0.0, 2.0]))
+        setpoints = jnp.array([[2.0, 0, 0], [-2.0, 0, 0], [0, 2.0, 0], [0, -2.0, 0]])
+
+        def body(data, i):
+            data = quad.control_step(data, setpoints[i % 4])
+            return data, data.qpos[2]
+
+        return jax.lax.scan(body, data, jnp.arange(40))[1]
+
+    assert np.max(np.abs(np.asarray(run()) - 2.0)) < 0.1

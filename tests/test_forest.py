@@ -5,18 +5,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sourceseek_jax.config import EnvConfig
-from sourceseek_jax.forest import Forest, cast_rays, ray_directions, sample_forest, trunk_collision
+from sourceseek_jax.forest import cast_rays, ray_directions, sample_forest, trunk_collision
 
-
-def _forest(xy, radius, height=20.0):
-    xy = jnp.asarray(xy, jnp.float32).reshape(-1, 2)
-    n = xy.shape[0]
-    return Forest(
-        xy=xy,
-        radius=jnp.broadcast_to(jnp.asarray(radius, jnp.float32), (n,)),
-        height=jnp.broadcast_to(jnp.asarray(height, jnp.float32), (n,)),
-        active=jnp.ones((n,), bool),
-    )
+from .conftest import make_forest
 
 
 def _check_forest(cfg, forest, start, source):
@@ -55,7 +46,7 @@ def test_different_keys_give_different_forests():
 
 
 def test_trunk_collision_hand_cases():
-    forest = _forest([[5.0, 0.0]], 0.5, height=10.0)
+    forest = make_forest([[5.0, 0.0]], 0.5, height=10.0)
     r = 0.25
     # Ends well clear on both sides but the swept path crosses the trunk.
     assert trunk_collision(jnp.array([4.0, 0.0, 2.0]), jnp.array([6.0, 0.0, 2.0]), forest, r)
@@ -72,14 +63,14 @@ def test_trunk_collision_hand_cases():
 def test_ray_cast_hand_cases():
     cfg = EnvConfig(depth_azimuths=4)
     dirs = jnp.asarray(ray_directions(cfg))  # +x, +y, -x, -y
-    forest = _forest([[5.0, 0.0], [0.0, -3.0]], [1.0, 0.5], height=[20.0, 1.0])
+    forest = make_forest([[5.0, 0.0], [0.0, -3.0]], [1.0, 0.5], height=[20.0, 1.0])
     depth = cast_rays(jnp.array([0.0, 0.0, 2.0]), dirs, forest, 10.0)
     # +x meets the first trunk's surface at 4 m; -y passes above the 1 m trunk.
     np.testing.assert_allclose(depth, [4.0, 10.0, 10.0, 10.0], atol=1e-5)
     low = cast_rays(jnp.array([0.0, 0.0, 0.5]), dirs, forest, 10.0)
     np.testing.assert_allclose(low, [4.0, 10.0, 10.0, 2.5], atol=1e-5)
     # A trunk behind the origin is not seen; one farther than the range is capped.
-    far = cast_rays(jnp.array([7.0, 0.0, 2.0]), dirs, _forest([[5.0, 0.0], [20.0, 0.0]], 1.0), 10.0)
+    far = cast_rays(jnp.array([7.0, 0.0, 2.0]), dirs, make_forest([[5.0, 0.0], [20.0, 0.0]], 1.0), 10.0)
     np.testing.assert_allclose(far[0], 10.0)
     np.testing.assert_allclose(far[2], 1.0, atol=1e-5)
 
@@ -87,10 +78,27 @@ def test_ray_cast_hand_cases():
 def test_ray_cast_elevations_and_ground():
     cfg = EnvConfig(depth_azimuths=1, depth_elevations=3, depth_elevation_span_deg=90.0)
     dirs = jnp.asarray(ray_directions(cfg))  # -45, 0, +45 degrees along +x
-    depth = cast_rays(jnp.array([0.0, 0.0, 2.0]), dirs, _forest(np.zeros((0, 2)), 0.3), 10.0)
+    depth = cast_rays(jnp.array([0.0, 0.0, 2.0]), dirs, make_forest(np.zeros((0, 2)), 0.3), 10.0)
     np.testing.assert_allclose(depth, [2.0 * np.sqrt(2.0), 10.0, 10.0], atol=1e-5)
-    trunk = _forest([[3.0, 0.0]], 0.5, height=4.0)
+    trunk = make_forest([[3.0, 0.0]], 0.5, height=4.0)
     depth = cast_rays(jnp.array([0.0, 0.0, 2.0]), dirs, trunk, 10.0)
     # Down ray hits the ground first; level ray hits at 2.5 m; up ray meets the trunk
     # at horizontal 2.5 m, height 4.5 m: above its 4 m top, so free.
     np.testing.assert_allclose(depth, [2.0 * np.sqrt(2.0), 2.5, 10.0], atol=1e-5)
+
+
+def test_sector_depth_sees_a_thin_trunk_between_rays():
+    cfg = EnvConfig(depth_azimuths=4)
+    dirs = jnp.asarray(ray_directions(cfg))  # +x, +y, -x, -y
+    # A thin trunk 2 m away at 30 degrees: between the +x and +y rays.
+    centre = 2.0 * np.array([np.cos(np.pi / 6), np.sin(np.pi / 6)])
+    trunk = make_forest([centre], 0.1)
+    origin = jnp.array([0.0, 0.0, 2.0])
+    rays = cast_rays(origin, dirs, trunk, 10.0)
+    np.testing.assert_allclose(rays, [10.0, 10.0, 10.0, 10.0])
+    sectors = cast_rays(origin, dirs, trunk, 10.0, sector_half_width_rad=np.pi / 4)
+    np.testing.assert_allclose(sectors, [1.9, 10.0, 10.0, 10.0], atol=1e-5)
+    # The same trunk straddling two sectors is seen in both.
+    straddle = make_forest([[np.sqrt(2.0), np.sqrt(2.0)]], 0.1)
+    both = cast_rays(origin, dirs, straddle, 10.0, sector_half_width_rad=np.pi / 4)
+    np.testing.assert_allclose(both, [1.9, 1.9, 10.0, 10.0], atol=1e-5)

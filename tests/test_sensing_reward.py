@@ -6,24 +6,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sourceseek_jax.config import EnvConfig
-from sourceseek_jax.forest import Forest
 from sourceseek_jax.reward import reward_terms
 from sourceseek_jax.sensing import heat_signal, signal_strength
 
-from .conftest import JIT_VARIANTS
+from .conftest import JIT_VARIANTS, make_forest
 
 CFG = EnvConfig()
 
 
-def _forest(xy, radius, height=20.0):
-    xy = jnp.asarray(xy, jnp.float32).reshape(-1, 2)
-    n = xy.shape[0]
-    return Forest(
-        xy=xy,
-        radius=jnp.full((n,), radius, jnp.float32),
-        height=jnp.full((n,), height, jnp.float32),
-        active=jnp.ones((n,), bool),
-    )
 
 
 @JIT_VARIANTS
@@ -96,7 +86,7 @@ def test_reward_terms_sum_to_total(d, goal, crash):
 def test_heat_signal_terms_and_attenuation():
     drone = jnp.array([0.0, 0.0, 1.0])
     source = jnp.array([19.0, 0.0, 1.0])
-    blocking = _forest([[5.0, 0.0], [5.0, 3.0]], 0.5)
+    blocking = make_forest([[5.0, 0.0], [5.0, 3.0]], 0.5)
     key = jax.random.key(0)
     clear = heat_signal(drone, source, blocking, CFG, key)
     np.testing.assert_allclose(clear["distance_m"], 19.0, rtol=1e-6)
@@ -111,7 +101,7 @@ def test_heat_signal_terms_and_attenuation():
 def test_heat_signal_noise_is_multiplicative_and_keyed():
     cfg = EnvConfig(signal_noise_std=0.1)
     drone, source = jnp.zeros(3), jnp.array([19.0, 0.0, 0.0])
-    forest = _forest(np.zeros((0, 2)), 0.3)
+    forest = make_forest(np.zeros((0, 2)), 0.3)
     reads = jnp.stack(
         [heat_signal(drone, source, forest, cfg, k)["signal"] for k in jax.random.split(jax.random.key(1), 400)]
     )

@@ -52,8 +52,18 @@ def test_run_directory_contents(full_run):
         assert (full_run / name).is_file(), name
     rows = read_metrics(full_run / "metrics.jsonl")
     assert [r["epoch"] for r in rows] == [1, 2, 3, 4]
-    for key in ("env_steps", "updates", "episodes", "mean_return", "success_rate", "collision_rate", "loss",
-                "epsilon", "learning_rate", "env_steps_per_s"):
+    for key in (
+        "env_steps",
+        "updates",
+        "episodes",
+        "mean_return",
+        "success_rate",
+        "collision_rate",
+        "loss",
+        "epsilon",
+        "learning_rate",
+        "env_steps_per_s",
+    ):
         assert key in rows[-1]
     assert rows[-1]["env_steps"] == 4 * 10 * 32
     assert Checkpointer(full_run).latest_epoch() == 4
@@ -91,8 +101,16 @@ def test_same_config_and_seed_give_identical_metrics(full_run, tmp_path):
 def test_seeds_differ_and_seed_i_alone_reproduces_seed_i():
     base = Config(
         env=EnvConfig(num_envs=16, num_trees=10),
-        train=TrainConfig(num_seeds=2, seed=3, iterations_per_epoch=8, replay_capacity=512, batch_size=16,
-                          hidden=(32, 16), conv_features=(4, 4, 4), learning_starts=2),
+        train=TrainConfig(
+            num_seeds=2,
+            seed=3,
+            iterations_per_epoch=8,
+            replay_capacity=512,
+            batch_size=16,
+            hidden=(32, 16),
+            conv_features=(4, 4, 4),
+            learning_starts=2,
+        ),
     )
     batch = make_train(base)
     carry, _ = jax.jit(batch.run_epoch)(jax.jit(batch.init)(batch.root_key()))
@@ -113,8 +131,15 @@ def test_seeds_differ_and_seed_i_alone_reproduces_seed_i():
 
 EASY = Config(
     env=EnvConfig(num_envs=128, num_trees=0, arena_size_m=16.0, min_source_distance_m=4.0),
-    train=TrainConfig(epochs=12, iterations_per_epoch=50, replay_capacity=128 * 256, batch_size=256,
-                      eps_stop_decay=300.0, learning_starts=10, hidden=(128, 64)),
+    train=TrainConfig(
+        epochs=12,
+        iterations_per_epoch=50,
+        replay_capacity=128 * 256,
+        batch_size=256,
+        eps_stop_decay=300.0,
+        learning_starts=10,
+        hidden=(128, 64),
+    ),
 )
 
 

@@ -1,0 +1,160 @@
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sourceseek_jax.baselines import baseline_policies
+from sourceseek_jax.config import EnvConfig
+from sourceseek_jax.env import SourceSeekEnv
+from sourceseek_jax.evaluate import eval_keys, rollout, summarize, wilson_interval
+
+
+def test_summary_of_hand_made_outcomes():
+    result = {
+        "outcome": np.array([0, 0, 1, 2]),
+        "steps": np.array([10, 30, 5, 100]),
+        "path_length_m": np.array([20.0, 40.0, 3.0, 50.0]),
+        "start_distance_m": np.array([10.0, 20.0, 7.0, 9.0]),
+        "hit_trunk": np.array([0, 0, 1, 0]),
+        "hit_ground": np.zeros(4),
+        "out_of_arena": np.zeros(4),
+    }
+    row = summarize(result)
+    assert (row["success_rate"], row["collision_rate"], row["timeout_rate"]) == (0.5, 0.25, 0.25)
+    assert row["mean_steps_to_source"] == 20.0 and row["median_steps_to_source"] == 20.0
+    assert row["path_efficiency"] == pytest.approx(0.5)  # both successes flew twice the straight line
+    assert row["collisions_by_cause"] == {"hit_trunk": 1, "hit_ground": 0, "out_of_arena": 0}
+    lo, hi = row["success_rate_ci95"]
+    assert lo < 0.5 < hi
+
+
+def test_wilson_interval_hand_values():
+    lo, hi = wilson_interval(50, 100)
+    assert lo == pytest.approx(0.4038, abs=1e-3) and hi == pytest.approx(0.5962, abs=1e-3)
+    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == 1.0
+
+
+TRIVIAL = EnvConfig(num_trees=0, min_source_distance_m=6.0, max_episode_steps=200)
+
+
+def _straight_ahead_worlds(env, n):
+    """Worlds with the source 6 m along +x of the start, at the start's height."""
+    states = jax.vmap(env.reset)(eval_keys(7, n))
+    start = states.start_pos.at[:, 0].set(-5.0)
+    source = start.at[:, 0].add(6.0).at[:, 2].set(env.config.source_height_m)
+    data = jax.vmap(env.quadrotor.init_data)(start)
+    return states.replace(start_pos=start, source_pos=source, data=data)
+
+
+@pytest.mark.parametrize("name,least", [("chemotaxis", 0.9), ("chemotaxis_avoid", 0.9), ("oracle", 1.0)])
+def test_baselines_solve_a_trivial_world(name, least):
+    env = SourceSeekEnv(TRIVIAL)
+    policy = baseline_policies(TRIVIAL)[name]
+    states = _straight_ahead_worlds(env, 32)
+    result = jax.jit(lambda s: _fly(env, policy, s))(states)
+    assert float(jnp.mean(result)) >= least
+
+
+def _fly(env, policy, states):
+    done = jnp.zeros(states.obs.shape[0], bool)
+    success = jnp.zeros(states.obs.shape[0])
+
+    def body(carry, t):
+        states, done, success = carry
+        keys = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(jax.random.key(t), jnp.arange(done.shape[0]))
+        stepped = jax.vmap(env.step)(states, jax.vmap(policy)(states, keys))
+        success = jnp.where(done, success, stepped.metrics["success"])
+        done = done | stepped.terminated | stepped.truncated
+        return (stepped, done, success), None
+
+    (_, _, success), _ = jax.lax.scan(body, (states, done, success), jnp.arange(100))
+    return success
+
+
+def test_random_baseline_sometimes_reaches_a_source_next_to_it():
+    cfg = EnvConfig(num_trees=0, min_source_distance_m=0.0, max_episode_steps=60)
+    env = SourceSeekEnv(cfg)
+    result = jax.jit(lambda k: rollout(env, baseline_policies(cfg)["random"], k))(eval_keys(3, 64))
+    starts = np.asarray(result["start_distance_m"])
+    near = starts < 4.0
+    assert near.any()
+    assert np.any(np.asarray(result["outcome"])[near] == 0)
+
+
+def test_rollout_outcomes_are_consistent():
+    cfg = EnvConfig(max_episode_steps=40)
+    env = SourceSeekEnv(cfg)
+    result = jax.device_get(jax.jit(lambda k: rollout(env, baseline_policies(cfg)["oracle"], k))(eval_keys(0, 64)))
+    outcome, steps = np.asarray(result["outcome"]), np.asarray(result["steps"])
+    assert set(np.unique(outcome)) <= {0, 1, 2}
+    assert np.all(steps[outcome == 2] == np.minimum(40, steps.max()))  # timeouts ran to the horizon
+    assert np.all(steps >= 1) and np.all(np.asarray(result["path_length_m"]) > 0)
+
+
+def test_evaluation_keys_never_overlap_training_keys():
+    from sourceseek_jax.config import Config, TrainConfig
+    from sourceseek_jax.dqn import make_train
+
+    evaluation = {tuple(k) for s in range(4) for k in np.asarray(jax.random.key_data(eval_keys(s, 256)))}
+    for seed in range(4):
+        trainer = make_train(Config(env=EnvConfig(num_envs=64), train=TrainConfig(seed=seed, replay_capacity=64 * 8)))
+        state = jax.eval_shape(trainer.init, trainer.root_key())  # shapes only: derive the keys directly
+        del state
+        k_env = jax.random.split(trainer.root_key(), 3)[1]
+        world_keys = jax.random.split(k_env, 64)
+        # Every key a training world ever resets with descends from these by splitting.
+        frontier = world_keys
+        for _ in range(6):
+            frontier = jax.vmap(lambda k: jax.random.split(k, 5)[-1])(frontier)
+            for k in np.asarray(jax.random.key_data(frontier)):
+                assert tuple(k) not in evaluation
+        for k in np.asarray(jax.random.key_data(world_keys)):
+            assert tuple(k) not in evaluation
+
+
+def test_eval_json_schema(tmp_path):
+    from sourceseek_jax import cli, evaluate
+
+    argv = [
+        "--num-envs",
+        "16",
+        "--epochs",
+        "1",
+        "--iterations-per-epoch",
+        "4",
+        "--replay-capacity",
+        "256",
+        "--batch-size",
+        "16",
+        "--hidden",
+        "16",
+        "--conv-features",
+        "4,4,4",
+        "--no-progress",
+        "--runs-dir",
+        str(tmp_path),
+        "--run-name",
+        "r",
+    ]
+    assert cli.main(argv) == 0
+    assert evaluate.main(["--run", str(tmp_path / "r"), "--episodes", "20", "--num-trees", "10"]) == 0
+    report = json.loads((tmp_path / "r" / "eval.json").read_text())
+    assert report["schema_version"] == 1 and report["episodes"] == 20
+    assert report["env_overrides"] == {"num_trees": 10}
+    assert set(report["policies"]) == {"agent", "random", "chemotaxis", "chemotaxis_avoid", "oracle"}
+    for row in report["policies"].values():
+        for key in (
+            "success_rate",
+            "collision_rate",
+            "timeout_rate",
+            "success_rate_ci95",
+            "mean_steps_to_source",
+            "median_steps_to_source",
+            "path_efficiency",
+            "collisions_by_cause",
+        ):
+            assert key in row
+        assert row["success_rate"] + row["collision_rate"] + row["timeout_rate"] == pytest.approx(1.0)
+    assert evaluate.main(["--run", str(tmp_path / "missing")]) == 2
