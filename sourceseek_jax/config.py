@@ -249,6 +249,7 @@ class TrainConfig:
     distance_shaping: float = param(
         0.1, "distance shaping k per metre, F = gamma Phi(s') - Phi(s), Phi = -k d; learning only"
     )
+    collision_weight: float = param(1.0, "learning only: factor on the collision term of the reward")
     conv_features: tuple[int, ...] = param((16, 32, 16), "channels of the depth-ring conv layers")
     hidden: tuple[int, ...] = param((512, 64), "dense widths after the concatenation")
     dueling: bool = param(False, "dueling Q head")
@@ -278,6 +279,7 @@ class TrainConfig:
         _require(self.eps_stop_decay > 0, "eps_stop_decay", "> 0", self.eps_stop_decay)
         _require(self.reward_scale > 0, "reward_scale", "> 0", self.reward_scale)
         _require(self.distance_shaping >= 0, "distance_shaping", ">= 0", self.distance_shaping)
+        _require(self.collision_weight >= 0, "collision_weight", ">= 0", self.collision_weight)
         _require(
             len(self.conv_features) >= 1 and all(c >= 1 for c in self.conv_features),
             "conv_features",
@@ -340,6 +342,7 @@ def seed_config() -> Config:
             gamma=0.99,
             reward_scale=1.0,
             distance_shaping=0.0,
+            collision_weight=1.0,
             max_grad_norm=0.0,
             conv_features=(64, 128, 64),
             hidden=(512, 64),

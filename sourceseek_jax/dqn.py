@@ -170,10 +170,12 @@ def learning_reward(cfg: TrainConfig, before: EnvState, after: EnvState) -> jax.
     (reaching it), a penalty for crashing far away.  Setting Phi = 0 at
     terminal states instead would make it exactly policy-invariant (Ng et al.
     1999) but pays k d for every crash, which early learning happily exploits.
+    ``collision_weight`` multiplies the collision term for the learner only.
     The task's reward, and every reported return, is not touched.
     """
     shaping = cfg.distance_shaping * (before.distance_m - cfg.gamma * after.metrics["distance_m"])
-    return cfg.reward_scale * after.reward + shaping
+    extra_collision = (cfg.collision_weight - 1.0) * after.metrics["reward_collision"]
+    return cfg.reward_scale * (after.reward + extra_collision) + shaping
 
 
 METRIC_SUMS = ("episodes", "return_sum", "successes", "collisions", "nonfinite")
@@ -186,8 +188,7 @@ def make_iteration(config: Config, vec: AutoResetVecEnv, network: QNetwork, opti
     update = make_update_step(cfg, network, optimizer)
 
     def learn(train: TrainState, replay: replay_lib.ReplayState, key: jax.Array):
-        def one(carry, k):
-            train = carry
+        def one(train, k):
             batch = replay_lib.sample(replay, k, cfg.batch_size, cfg.n_step, cfg.gamma)
             return update(train, batch)
 

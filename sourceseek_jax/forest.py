@@ -121,11 +121,17 @@ def cast_rays(
     if sector_half_width_rad > 0:
         centre_dist = jnp.linalg.norm(rel, axis=-1)  # (T,)
         to_trunk = -rel / jnp.maximum(centre_dist, 1e-9)[:, None]
-        cos_angle = jnp.clip(u @ to_trunk.T, -1.0, 1.0)  # (R, T)
-        silhouette = jnp.arcsin(jnp.clip(forest.radius / jnp.maximum(centre_dist, 1e-9), 0.0, 1.0))
-        seen = jnp.arccos(cos_angle) <= sector_half_width_rad + silhouette
+        cos_angle = u @ to_trunk.T  # (R, T)
+        # Seen when the bearing is within half width + silhouette half angle;
+        # compared as cosines (cos(a + b) by the sum formula) to keep trig out of the step.
+        sin_sil = jnp.clip(forest.radius / jnp.maximum(centre_dist, 1e-9), 0.0, 1.0)
+        cos_sil = jnp.sqrt(1.0 - sin_sil**2)
+        limit = min(sector_half_width_rad, np.pi)
+        cos_limit = np.cos(limit) * cos_sil - np.sin(limit) * sin_sil
+        # Beyond pi the sum wraps: a silhouette that wide covers every bearing.
+        wide = limit + jnp.arcsin(sin_sil) >= np.pi
+        in_view = wide | (cos_angle >= cos_limit)
         s = jnp.broadcast_to(jnp.maximum(centre_dist - forest.radius, 0.0), cos_angle.shape)
-        in_view = seen
     else:
         b = u @ rel.T  # (R, T)
         c = jnp.sum(rel * rel, -1) - forest.radius**2  # (T,)

@@ -141,3 +141,18 @@ def test_loss_ignores_zero_weight_samples(small):
     _, m1 = update(state, base)
     _, m2 = update(state, noisy)
     assert float(m1["loss"]) == pytest.approx(float(m2["loss"]))
+
+
+def test_learning_reward_hand_values():
+    from types import SimpleNamespace
+
+    from sourceseek_jax.dqn import learning_reward
+
+    cfg = TrainConfig(reward_scale=0.01, distance_shaping=0.1, gamma=0.99, collision_weight=4.0)
+    before = SimpleNamespace(distance_m=jnp.float32(10.0))
+    flying = SimpleNamespace(reward=jnp.float32(-0.009), metrics={"distance_m": 9.0, "reward_collision": 0.0})
+    expected = 0.01 * -0.009 + 0.1 * (10.0 - 0.99 * 9.0)
+    assert float(learning_reward(cfg, before, flying)) == pytest.approx(expected, rel=1e-5)
+    crash = SimpleNamespace(reward=jnp.float32(-100.01), metrics={"distance_m": 10.0, "reward_collision": -100.0})
+    expected = 0.01 * (-100.01 + 3 * -100.0) + 0.1 * (10.0 - 0.99 * 10.0)
+    assert float(learning_reward(cfg, before, crash)) == pytest.approx(expected, rel=1e-5)
