@@ -229,11 +229,13 @@ def test_non_finite_physics_ends_the_episode_and_is_counted(env):
     assert bool(jnp.all(jnp.isfinite(after.obs)))
 
 
-def test_turning_back_and_forth_holds_altitude(quad):
+def test_circling_through_the_four_headings_holds_altitude(quad):
+    # The horizontal searchers turn +x, +y, -x, -y; before the collective thrust
+    # compensated the tilt this sank about 1.2 m in 8 s.
     @jax.jit
     def run():
         data = quad.init_data(jnp.array([0.0, 0.0, 2.0]))
-        setpoints = jnp.array([[2.0, 0, 0], [-2.0, 0, 0], [0, 2.0, 0], [0, -2.0, 0]])
+        setpoints = jnp.array([[2.0, 0, 0], [0, 2.0, 0], [-2.0, 0, 0], [0, -2.0, 0]])
 
         def body(data, i):
             data = quad.control_step(data, setpoints[i % 4])

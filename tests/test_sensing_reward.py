@@ -14,8 +14,6 @@ from .conftest import JIT_VARIANTS, make_forest
 CFG = EnvConfig()
 
 
-
-
 @JIT_VARIANTS
 def test_signal_hand_values(variant):
     f = variant(signal_strength)

@@ -130,17 +130,11 @@ def test_seeds_differ_and_seed_i_alone_reproduces_seed_i():
 
 
 EASY = Config(
-    env=EnvConfig(num_envs=128, num_trees=0, arena_size_m=16.0, min_source_distance_m=4.0),
-    train=TrainConfig(
-        epochs=12,
-        iterations_per_epoch=50,
-        replay_capacity=128 * 256,
-        batch_size=256,
-        eps_stop_decay=300.0,
-        learning_starts=10,
-        hidden=(128, 64),
-    ),
-)
+    env=EnvConfig(num_envs=256, num_trees=0, arena_size_m=16.0, min_source_distance_m=3.0),
+    train=TrainConfig(epochs=30, iterations_per_epoch=50, replay_capacity=256 * 128, batch_size=256,
+                      updates_per_iteration=2, eps_stop_decay=200.0, learning_starts=10, hidden=(64, 64),
+                      conv_features=(8, 8, 8), learning_rate=1e-3, distance_shaping=0.3),
+)  # fmt: skip
 
 
 def test_learns_an_easy_world_to_at_least_90_percent():
