@@ -66,8 +66,8 @@ def rollout(env: SourceSeekEnv, policy: Policy, keys: jax.Array, record_path: bo
             pos = jnp.where(done[:, None], jnp.nan, states.data.qpos[:, :3])
             return (states, done_next), pos
 
+        first = states.data.qpos[:, :3]
         (states, _), positions = jax.lax.scan(body, (states, jnp.zeros(n, bool)), jnp.arange(max_steps))
-        first = jax.vmap(env.reset)(keys).data.qpos[:, :3]
         positions = jnp.concatenate([first[None], positions], axis=0)
     else:
 

@@ -100,22 +100,35 @@ def test_rollout_outcomes_are_consistent():
 def test_evaluation_keys_never_overlap_training_keys():
     from sourceseek_jax.config import Config, TrainConfig
     from sourceseek_jax.dqn import make_train
+    from sourceseek_jax.wrappers import AutoResetVecEnv
 
     evaluation = {tuple(k) for s in range(4) for k in np.asarray(jax.random.key_data(eval_keys(s, 256)))}
+    cfg = EnvConfig(num_envs=64, max_episode_steps=5)  # short episodes: many auto-resets
+    vec = AutoResetVecEnv(SourceSeekEnv(cfg))
     for seed in range(4):
-        trainer = make_train(Config(env=EnvConfig(num_envs=64), train=TrainConfig(seed=seed, replay_capacity=64 * 8)))
-        state = jax.eval_shape(trainer.init, trainer.root_key())  # shapes only: derive the keys directly
-        del state
+        trainer = make_train(Config(env=cfg, train=TrainConfig(seed=seed, replay_capacity=64 * 8)))
+        # The world keys exactly as Trainer.init draws them.
         k_env = jax.random.split(trainer.root_key(), 3)[1]
-        world_keys = jax.random.split(k_env, 64)
-        # Every key a training world ever resets with descends from these by splitting.
-        frontier = world_keys
-        for _ in range(6):
-            frontier = jax.vmap(lambda k: jax.random.split(k, 5)[-1])(frontier)
-            for k in np.asarray(jax.random.key_data(frontier)):
-                assert tuple(k) not in evaluation
-        for k in np.asarray(jax.random.key_data(world_keys)):
-            assert tuple(k) not in evaluation
+        states = vec.reset(jax.random.split(k_env, 64))
+
+        @jax.jit
+        def reset_candidates(states):
+            def body(states, t):
+                # A world that ends this step resets with the key its step leaves (env.step's k_next).
+                after_step = jax.vmap(lambda key: jax.random.split(key, 3)[2])(states.key)
+                states = vec.step(states, jnp.full((64,), t % 7, jnp.int32))
+                done = states.terminated | states.truncated
+                # Worlds that go on hold exactly that key, which checks the derivation.
+                agrees = jnp.all(jax.random.key_data(states.key) == jax.random.key_data(after_step), -1) | done
+                return states, (jax.random.key_data(after_step), done, agrees)
+
+            return jax.lax.scan(body, states, jnp.arange(40))[1]
+
+        keys, done, agrees = (np.asarray(x) for x in reset_candidates(states))
+        assert agrees.all()
+        assert done.sum() > 64  # plenty of auto-resets were checked
+        used = np.concatenate([keys[done], np.asarray(jax.random.key_data(jax.random.split(k_env, 64)))])
+        assert not evaluation & {tuple(k) for k in used}
 
 
 def test_eval_json_schema(tmp_path):
