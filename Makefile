@@ -17,8 +17,9 @@ install: $(VENV)/.installed
 train: $(VENV)/.installed
 	$(PY) train.py $(ARGS)
 
+# Compilation dominates the suite; two workers (one per core) keep it short.
 test: $(VENV)/.installed
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 --dist loadfile
 
 lint: $(VENV)/.installed
 	$(PY) -m ruff check sourceseek_jax tests benchmarks train.py
