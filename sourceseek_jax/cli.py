@@ -88,21 +88,30 @@ def build_parser(defaults: Config) -> _Parser:
     run.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     for section, cls, title in CONFIG_SECTIONS:
-        group = parser.add_argument_group(title)
-        values = getattr(defaults, section)
-        for field in dataclasses.fields(cls):
-            kind, metavar = _field_type(cls, field)
-            default = getattr(values, field.name)
-            shown = ",".join(map(str, default)) if isinstance(default, tuple) else default
-            group.add_argument(
-                _flag(field.name),
-                dest=f"{section}.{field.name}",
-                type=kind,
-                default=argparse.SUPPRESS,
-                metavar=metavar,
-                help=f"{field.metadata.get('help', '')} (default: {shown})",
-            )
+        add_config_flags(parser.add_argument_group(title), cls, getattr(defaults, section), section)
     return parser
+
+
+def add_config_flags(group, cls, values, section: str, skip: tuple[str, ...] = ()) -> None:
+    """One flag per field of the dataclass ``cls``, parsed into ``section.field``.
+
+    Flags that are not given stay out of the namespace, so a caller can tell
+    an override from a default.
+    """
+    for field in dataclasses.fields(cls):
+        if field.name in skip:
+            continue
+        kind, metavar = _field_type(cls, field)
+        default = getattr(values, field.name)
+        shown = ",".join(map(str, default)) if isinstance(default, tuple) else default
+        group.add_argument(
+            _flag(field.name),
+            dest=f"{section}.{field.name}",
+            type=kind,
+            default=argparse.SUPPRESS,
+            metavar=metavar,
+            help=f"{field.metadata.get('help', '')} (default: {shown})",
+        )
 
 
 def _preset_from(argv: list[str]) -> str:

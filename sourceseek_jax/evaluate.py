@@ -11,7 +11,6 @@ worlds from ``key(seed)``: different streams, checked by a test.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
@@ -186,7 +185,7 @@ def _load_agent(run_dir: Path, seed_index: int):
 
 
 def main(argv=None) -> int:
-    from sourceseek_jax.cli import EXIT_USAGE, UsageError, _Parser
+    from sourceseek_jax.cli import EXIT_USAGE, UsageError, _Parser, add_config_flags
 
     parser = _Parser(prog="python -m sourceseek_jax.evaluate", description=__doc__.splitlines()[0])
     parser.add_argument("--run", required=True, help="run directory with checkpoints")
@@ -196,16 +195,8 @@ def main(argv=None) -> int:
     parser.add_argument("--plots", action="store_true", help="also write trajectories.png and success_vs_trees.png")
     parser.add_argument("--sweep-episodes", type=int, default=300, help="worlds per tree count in the sweep plot")
     parser.add_argument("--no-baselines", action="store_true", help="evaluate the agent only")
-    for field in dataclasses.fields(EnvConfig):
-        if field.name in ("num_envs", "scene_path"):
-            continue
-        parser.add_argument(
-            "--" + field.name.replace("_", "-"),
-            dest=f"env.{field.name}",
-            type=type(field.default),
-            default=argparse.SUPPRESS,
-            help=f"world override: {field.metadata.get('help', '')}",
-        )
+    worlds = parser.add_argument_group("world overrides (not given: the run's own value; shown: EnvConfig's default)")
+    add_config_flags(worlds, EnvConfig, EnvConfig(), "env", skip=("num_envs", "scene_path"))
     try:
         args = parser.parse_args(argv)
         if args.episodes < 1:
