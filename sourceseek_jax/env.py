@@ -238,6 +238,7 @@ class SourceSeekEnv:
         obs = self._observe(pos, velocity, sensed["signal"], signal_history, action_history, state.forest)
         step_count = state.step_count + 1
         path_length = state.path_length_m + jnp.linalg.norm(pos - prev_pos)
+        episode_return = state.episode_return + reward
         terminated = collided | reached | ~finite
         truncated = (step_count >= state.max_steps) & ~terminated
         metrics = {
@@ -253,7 +254,7 @@ class SourceSeekEnv:
             "out_of_arena": out_of_arena.astype(jnp.float32),
             "nonfinite": (~finite).astype(jnp.float32),
             # Running totals of the episode, so they survive an auto-reset of the state.
-            "episode_return": state.episode_return + reward,
+            "episode_return": episode_return,
             "episode_length": step_count.astype(jnp.float32),
             "path_length_m": path_length,
             "start_distance_m": jnp.linalg.norm(state.start_pos - state.source_pos),
@@ -265,7 +266,7 @@ class SourceSeekEnv:
             signal_history=signal_history,
             action_history=action_history,
             step_count=step_count,
-            episode_return=state.episode_return + reward,
+            episode_return=episode_return,
             path_length_m=path_length,
             distance_m=sensed["distance_m"],
             key=k_next,

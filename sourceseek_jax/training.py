@@ -35,11 +35,12 @@ def epoch_record(trainer: Trainer, epoch: int, metrics: dict, seconds: float) ->
         return clean.tolist() if x.ndim else (float(x) if np.isfinite(x) else None)
 
     env_steps = iterations * cfg.env.num_envs * cfg.train.num_seeds
+    updates = max(0, iterations - cfg.train.learning_starts) * cfg.train.updates_per_iteration
     return {
         "epoch": epoch,
         "iterations": iterations,
         "env_steps": env_steps,
-        "updates": max(0, iterations - cfg.train.learning_starts) * cfg.train.updates_per_iteration,
+        "updates": updates,
         "episodes": value(episodes),
         "mean_return": value(np.where(episodes > 0, m["return_sum"] / per_episode, np.nan)),
         "success_rate": value(m["successes"] / per_episode),
@@ -48,9 +49,7 @@ def epoch_record(trainer: Trainer, epoch: int, metrics: dict, seconds: float) ->
         "q_mean": value(m["q_mean"]),
         "nonfinite_resets": value(m["nonfinite"]),
         "epsilon": round(trainer.epsilon_at(iterations - 1), 6),
-        "learning_rate": trainer.learning_rate_at(
-            max(0, iterations - cfg.train.learning_starts) * cfg.train.updates_per_iteration
-        ),
+        "learning_rate": trainer.learning_rate_at(updates),
         "env_steps_per_s": round(cfg.train.iterations_per_epoch * cfg.env.num_envs * cfg.train.num_seeds / seconds, 1),
         "wall_time_s": round(seconds, 3),
     }
