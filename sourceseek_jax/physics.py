@@ -78,6 +78,31 @@ def load_model(scene_path: str | os.PathLike, physics_dt_s: float) -> mujoco.MjM
         raise SceneError(f"scene file {path}: needs 4 site thrust actuators, found {model.nu} actuators")
     model.opt.timestep = physics_dt_s
     model.opt.disableflags |= int(_SPEED_FLAGS)
+    # MJX's dense path factors the 6 x 6 mass matrix with LAPACK's potrf, an FFI
+    # call that waits on XLA's CPU thread pool; with the worlds sharded over
+    # several host devices, every pool thread can end up waiting and the step
+    # deadlocks (seen at 3072 worlds per device).  The sparse path is plain JAX.
+    model.opt.jacobian = mujoco.mjtJacobian.mjJAC_SPARSE
+    return model
+
+
+def check_scene(scene_path: str | os.PathLike, physics_dt_s: float) -> mujoco.MjModel:
+    """``load_model`` plus what MJX and the controller need, checked up front.
+
+    Raises:
+      SceneError: naming the file and the problem (not a traceback from MJX).
+    """
+    model = load_model(scene_path, physics_dt_s)
+    try:
+        controller_params(model)
+    except SceneError as err:
+        raise SceneError(f"scene file {scene_path}: {str(err).removeprefix('scene: ')}") from None
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            mjx.put_model(model)
+    except Exception as err:  # NotImplementedError for unsupported geoms and collision pairs
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise SceneError(f"scene file {scene_path}: MJX cannot run this model ({first})") from None
     return model
 
 
