@@ -2,7 +2,11 @@
 
 import sys
 
-from sourceseek_jax.cli import main
+from sourceseek_jax import hostdevices
 
 if __name__ == "__main__":
+    hostdevices.configure(hostdevices.devices_from_argv(sys.argv[1:]))  # before JAX is imported
+
+    from sourceseek_jax.cli import main
+
     sys.exit(main())

@@ -1,22 +1,30 @@
-"""sourceseek_jax: Deep Q-learning source seeking in batched MJX drone worlds."""
+"""sourceseek_jax: Deep Q-learning source seeking in batched MJX drone worlds.
 
-from sourceseek_jax.config import Config, EnvConfig, TrainConfig, default_config, seed_config
-from sourceseek_jax.env import EnvState, SourceSeekEnv, observation_layout
-from sourceseek_jax.reward import reward_terms
-from sourceseek_jax.sensing import heat_signal, signal_strength
-from sourceseek_jax.wrappers import AutoResetVecEnv
+The names below are imported on first use, so ``sourceseek_jax.hostdevices``
+can set up XLA's host devices before anything imports JAX.
+"""
 
-__all__ = [
-    "AutoResetVecEnv",
-    "EnvConfig",
-    "EnvState",
-    "SourceSeekEnv",
-    "Config",
-    "TrainConfig",
-    "default_config",
-    "heat_signal",
-    "observation_layout",
-    "reward_terms",
-    "seed_config",
-    "signal_strength",
-]
+import importlib
+
+_EXPORTS = {
+    "AutoResetVecEnv": "sourceseek_jax.wrappers",
+    "Config": "sourceseek_jax.config",
+    "EnvConfig": "sourceseek_jax.config",
+    "EnvState": "sourceseek_jax.env",
+    "SourceSeekEnv": "sourceseek_jax.env",
+    "TrainConfig": "sourceseek_jax.config",
+    "default_config": "sourceseek_jax.config",
+    "heat_signal": "sourceseek_jax.sensing",
+    "observation_layout": "sourceseek_jax.env",
+    "reward_terms": "sourceseek_jax.reward",
+    "seed_config": "sourceseek_jax.config",
+    "signal_strength": "sourceseek_jax.sensing",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name):
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'sourceseek_jax' has no attribute {name!r}")

@@ -16,8 +16,10 @@ import jax
 import jax.numpy as jnp
 import optax
 from flax import struct
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from sourceseek_jax import replay as replay_lib
+from sourceseek_jax import sharding as sharding_lib
 from sourceseek_jax.config import NUM_ACTIONS, Config, TrainConfig
 from sourceseek_jax.env import EnvState, SourceSeekEnv
 from sourceseek_jax.networks import QNetwork
@@ -181,15 +183,20 @@ def learning_reward(cfg: TrainConfig, before: EnvState, after: EnvState) -> jax.
 METRIC_SUMS = ("episodes", "return_sum", "successes", "collisions", "nonfinite")
 
 
-def make_iteration(config: Config, vec: AutoResetVecEnv, network: QNetwork, optimizer) -> Callable:
-    """``iteration(carry, _) -> (carry, metrics)``: act, step, store, update."""
+def make_iteration(
+    config: Config, vec: AutoResetVecEnv, network: QNetwork, optimizer, sample: Callable = replay_lib.sample
+) -> Callable:
+    """``iteration(carry, _) -> (carry, metrics)``: act, step, store, update.
+
+    ``sample`` draws the batches (``sharding.sampler`` gives the per-device one).
+    """
     cfg = config.train
     act = make_act(network)
     update = make_update_step(cfg, network, optimizer)
 
     def learn(train: TrainState, replay: replay_lib.ReplayState, key: jax.Array):
         def one(train, k):
-            batch = replay_lib.sample(replay, k, cfg.batch_size, cfg.n_step, cfg.gamma)
+            batch = sample(replay, k, cfg.batch_size, cfg.n_step, cfg.gamma)
             return update(train, batch)
 
         train, metrics = jax.lax.scan(one, train, jax.random.split(key, cfg.updates_per_iteration))
@@ -237,6 +244,31 @@ class Trainer:
     init: Callable  # key -> Carry
     run_epoch: Callable  # Carry -> (Carry, epoch metrics)
     train: Callable  # key -> (Carry, per-epoch metrics)
+    mesh: Mesh | None = None  # devices the world axis is split over; None: default placement
+
+    def shardings(self, carry):
+        """Where each leaf of ``carry`` lives (None without a mesh)."""
+        if self.mesh is None:
+            return None
+        return sharding_lib.carry_shardings(carry, self.mesh, seed_axis=self.config.train.num_seeds > 1)
+
+    def place(self, carry):
+        """``carry`` (a restored checkpoint, say) moved onto this trainer's devices."""
+        return carry if self.mesh is None else jax.device_put(carry, self.shardings(carry))
+
+    def init_placed(self, key: jax.Array):
+        """``init(key)`` compiled and laid out over the mesh."""
+        abstract = jax.eval_shape(self.init, key)
+        return jax.jit(self.init, out_shardings=self.shardings(abstract))(key)
+
+    def compile_epoch(self, carry) -> Callable:
+        """``run_epoch`` compiled for ``carry``'s layout; the carry is donated."""
+        if self.mesh is None:
+            return jax.jit(self.run_epoch, donate_argnums=0).lower(carry).compile()
+        sh = self.shardings(carry)
+        replicated = NamedSharding(self.mesh, PartitionSpec())
+        fn = jax.jit(self.run_epoch, in_shardings=(sh,), out_shardings=(sh, replicated), donate_argnums=0)
+        return fn.lower(carry).compile()
 
     def root_key(self) -> jax.Array:
         """The key ``init`` takes: ``key(seed)``, or ``key(seed + i)`` for seed i of a batch."""
@@ -263,8 +295,11 @@ def summarize_epoch(metrics: dict) -> dict:
     return out
 
 
-def make_train(config: Config) -> Trainer:
+def make_train(config: Config, mesh: Mesh | None = None) -> Trainer:
     """Builds the pure functions of a run.
+
+    With a ``mesh`` the world axis is split over its devices
+    (``sourceseek_jax.sharding``); the functions compute the same thing.
 
     ``init(key)`` gives the starting ``Carry``; ``run_epoch(carry)`` scans one
     epoch; ``train(key)`` runs ``epochs`` epochs.  With ``num_seeds`` > 1 every
@@ -273,10 +308,12 @@ def make_train(config: Config) -> Trainer:
     seed+i`` alone.
     """
     env = SourceSeekEnv(config.env)
-    vec = AutoResetVecEnv(env)
+    vec = AutoResetVecEnv(env, mesh=mesh)
     network = make_network(config)
     optimizer = make_optimizer(config.train)
-    iteration = make_iteration(config, vec, network, optimizer)
+    if mesh is not None:
+        sharding_lib.check_divisible(mesh, config.env.num_envs, config.train.batch_size)
+    iteration = make_iteration(config, vec, network, optimizer, sharding_lib.sampler(mesh))
     cfg = config.train
 
     def init_one(key: jax.Array) -> Carry:
@@ -314,4 +351,5 @@ def make_train(config: Config) -> Trainer:
         init=init,
         run_epoch=run_epoch,
         train=train,
+        mesh=mesh,
     )

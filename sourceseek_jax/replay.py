@@ -21,6 +21,8 @@ rounds redraw invalid picks, and any pick still invalid after them (odds about
 
 from __future__ import annotations
 
+import math
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -94,42 +96,77 @@ def add(
     )
 
 
-def _draw(state: ReplayState, key: jax.Array, count: int, n_step: int):
-    rows, worlds = state.action.shape
+def num_strata(batch_size: int, num_worlds: int) -> int:
+    """World groups a batch is stratified over: gcd(batch_size, num_worlds)."""
+    return math.gcd(batch_size, num_worlds)
+
+
+def _draw(state: ReplayState, key: jax.Array, count: int, n_step: int, first_world: int, group: int):
+    """``count`` (row, world) picks among the ``group`` local worlds from ``first_world`` on."""
+    rows = state.action.shape[0]
     k_age, k_world = jax.random.split(key)
     sampleable_rows = jnp.maximum(state.size - n_step, 1)
     age = jax.random.randint(k_age, (count,), 0, sampleable_rows)  # 0 = oldest row
     row = (state.insert - state.size + age) % rows
-    world = jax.random.randint(k_world, (count,), 0, worlds)
+    world = first_world + jax.random.randint(k_world, (count,), 0, group)
     valid = (state.size > n_step) & ~(state.last[row, world] & ~state.terminated[row, world])
     return row, world, valid
 
 
-def sample(state: ReplayState, key: jax.Array, batch_size: int, n_step: int, gamma: float) -> Batch:
-    """Uniform n-step transitions from the valid slots.
+def sample_block(
+    state: ReplayState,
+    key: jax.Array,
+    batch_size: int,
+    n_step: int,
+    gamma: float,
+    first_stratum: jax.Array | int = 0,
+    total_worlds: int | None = None,
+) -> Batch:
+    """The part of a stratified batch drawn from the worlds ``state`` holds.
+
+    The ``total_worlds`` worlds are split into ``num_strata(batch_size,
+    total_worlds)`` equal groups; group ``s`` gives its share of the batch,
+    drawn with ``fold_in(key, s)``.
+    ``state`` may be one device's block of consecutive groups, starting at
+    group ``first_stratum``: the blocks of all devices, concatenated, are then
+    exactly the batch that ``sample`` draws from the whole buffer.
 
     Args:
-      state: the buffer.
-      key: PRNG key.
-      batch_size: transitions to draw.
+      state: the buffer, or a block of its worlds.
+      key: PRNG key of the whole batch.
+      batch_size: transitions in the whole batch.
       n_step: return length n >= 1.
       gamma: discount.
+      first_stratum: global index of the first group in ``state``.
+      total_worlds: worlds of the whole buffer; default: all of them are here.
 
     Returns:
-      A ``Batch``.
+      A ``Batch`` of ``batch_size * worlds here / total_worlds`` transitions.
     """
-    rows = state.action.shape[0]
-    keys = jax.random.split(key, _REJECTION_ROUNDS)
-    row, world, valid = _draw(state, keys[0], batch_size, n_step)
-    for k in keys[1:]:
-        r2, w2, v2 = _draw(state, k, batch_size, n_step)
-        row, world, valid = (jnp.where(valid, row, r2), jnp.where(valid, world, w2), valid | v2)
+    rows, worlds = state.action.shape
+    total_worlds = worlds if total_worlds is None else total_worlds
+    total_strata = num_strata(batch_size, total_worlds)
+    per_stratum = batch_size // total_strata
+    group = total_worlds // total_strata  # worlds per group
+    local_strata = worlds // group
 
-    reward = jnp.zeros(batch_size)
-    discount = jnp.ones(batch_size)
-    alive = jnp.ones(batch_size, bool)  # the return has not ended yet
-    boot = jnp.zeros(batch_size, jnp.int32)  # offset m of the bootstrap row
-    ended_terminal = jnp.zeros(batch_size, bool)
+    def draws(local: jax.Array):
+        keys = jax.random.split(jax.random.fold_in(key, first_stratum + local), _REJECTION_ROUNDS)
+        first_world = local * group
+        row, world, valid = _draw(state, keys[0], per_stratum, n_step, first_world, group)
+        for k in keys[1:]:
+            r2, w2, v2 = _draw(state, k, per_stratum, n_step, first_world, group)
+            row, world, valid = (jnp.where(valid, row, r2), jnp.where(valid, world, w2), valid | v2)
+        return row, world, valid
+
+    row, world, valid = (x.reshape(-1) for x in jax.vmap(draws)(jnp.arange(local_strata)))
+    count = row.shape[0]
+
+    reward = jnp.zeros(count)
+    discount = jnp.ones(count)
+    alive = jnp.ones(count, bool)  # the return has not ended yet
+    boot = jnp.zeros(count, jnp.int32)  # offset m of the bootstrap row
+    ended_terminal = jnp.zeros(count, bool)
     for k in range(n_step):
         r_k = (row + k) % rows
         term, last = state.terminated[r_k, world], state.last[r_k, world]
@@ -150,3 +187,26 @@ def sample(state: ReplayState, key: jax.Array, batch_size: int, n_step: int, gam
         next_obs=state.obs[next_row, world],
         weight=valid.astype(jnp.float32),
     )
+
+
+def sample(state: ReplayState, key: jax.Array, batch_size: int, n_step: int, gamma: float) -> Batch:
+    """n-step transitions, uniform over the valid slots of each world group.
+
+    The batch is stratified: the worlds form ``num_strata(batch_size,
+    num_worlds)`` equal groups and each gives the same number of transitions,
+    drawn uniformly (by rejection) from its valid slots.  Every group holds
+    the same rows, so this is uniform sampling with the world spread evened
+    out, and a device holding some groups draws its share without touching
+    the others (``sharding.sample_sharded``).
+
+    Args:
+      state: the buffer.
+      key: PRNG key.
+      batch_size: transitions to draw.
+      n_step: return length n >= 1.
+      gamma: discount.
+
+    Returns:
+      A ``Batch``.
+    """
+    return sample_block(state, key, batch_size, n_step, gamma)

@@ -1,16 +1,20 @@
 """Batching and auto-reset around the pure single-world env.
 
-The world axis is the leading axis of every leaf, so sharding it over devices
-is a matter of placing the arrays (``jax.device_put`` with a named sharding):
-nothing here depends on how many devices hold the worlds.
+The world axis is the leading axis of every leaf.  Given a device mesh, the
+step runs under ``shard_map``: each device steps and resets its own block of
+worlds with no traffic between devices, and the result is the same as on one
+device.
 """
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from jax.sharding import Mesh
+from jax.sharding import PartitionSpec as P
 
 from sourceseek_jax.env import EnvState, SourceSeekEnv
+from sourceseek_jax.sharding import WORLDS
 
 
 class AutoResetVecEnv:
@@ -29,13 +33,18 @@ class AutoResetVecEnv:
 
     Args:
       env: the single-world env.
-      reset_budget: resets computed on the fast path; default num_envs / 16.
+      reset_budget: resets computed on the fast path per device; default 1/16
+        of the worlds a device holds.
+      mesh: devices whose ``WORLDS`` axis splits the worlds; None steps them
+        wherever they are.
     """
 
-    def __init__(self, env: SourceSeekEnv, reset_budget: int | None = None):
+    def __init__(self, env: SourceSeekEnv, reset_budget: int | None = None, mesh: Mesh | None = None):
         self.env = env
         self.num_envs = env.config.num_envs
-        self.reset_budget = reset_budget or max(1, -(-self.num_envs // 16))
+        self.mesh = mesh if mesh is not None and mesh.shape[WORLDS] > 1 else None
+        local = self.num_envs // (self.mesh.shape[WORLDS] if self.mesh else 1)
+        self.reset_budget = reset_budget or max(1, -(-local // 16))
 
     def reset(self, keys: jax.Array) -> EnvState:
         """Resets every world; ``keys`` has shape (num_worlds, ...)."""
@@ -43,6 +52,14 @@ class AutoResetVecEnv:
 
     def step(self, states: EnvState, actions: jax.Array) -> EnvState:
         """Steps every world and resets the finished ones."""
+        if self.mesh is None:
+            return self._step_block(states, actions)
+        worlds = P(WORLDS)
+        return jax.shard_map(
+            self._step_block, mesh=self.mesh, in_specs=(worlds, worlds), out_specs=worlds, check_vma=False
+        )(states, actions)
+
+    def _step_block(self, states: EnvState, actions: jax.Array) -> EnvState:
         stepped = jax.vmap(self.env.step)(states, actions)
         done = stepped.terminated | stepped.truncated
         n = done.shape[0]

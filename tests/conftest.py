@@ -1,4 +1,10 @@
-import jax
+import os
+
+# Two XLA host devices, so the sharded code paths run on CPU; set before JAX starts.
+if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2").strip()
+
+import jax  # noqa: E402
 import jax.numpy as jnp
 import pytest
 

@@ -1,0 +1,55 @@
+"""One XLA host device per CPU core, chosen before JAX starts.
+
+XLA's CPU backend is one device by default.  Splitting the cores into one
+single-threaded device each and sharding the worlds over them
+(``sourceseek_jax.sharding``) steps the batched physics faster than one
+device using every core.  The device count is fixed when JAX initialises, so
+``configure`` must run before ``import jax``: ``train.py`` calls it first.
+This module imports nothing heavy.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+_COUNT_FLAG = "--xla_force_host_platform_device_count"
+
+
+def cpu_cores() -> int:
+    """Cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def devices_from_argv(argv: list[str]) -> int | None:
+    """The value of ``--devices N`` (or ``--devices=N``) if it is a positive integer."""
+    for i, arg in enumerate(argv):
+        text = None
+        if arg == "--devices" and i + 1 < len(argv):
+            text = argv[i + 1]
+        elif arg.startswith("--devices="):
+            text = arg.split("=", 1)[1]
+        if text is not None:
+            return int(text) if text.isdigit() and int(text) > 0 else None
+    return None
+
+
+def configure(num_devices: int | None = None) -> int | None:
+    """Sets ``XLA_FLAGS`` for ``num_devices`` host devices (default: one per core).
+
+    Does nothing when JAX is already imported or ``XLA_FLAGS`` already sets
+    the host device count (the user's choice wins).  Returns the count set, or
+    None when nothing was changed.
+    """
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "jax" in sys.modules or _COUNT_FLAG in flags:
+        return None
+    n = num_devices or cpu_cores()
+    if n <= 1:
+        return None
+    extra = f"{_COUNT_FLAG}={n} --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+    os.environ["XLA_FLAGS"] = f"{flags} {extra}".strip()
+    return n

@@ -1,0 +1,133 @@
+"""The world axis sharded over devices: one code path for 1 CPU, N host devices, N GPUs.
+
+Worlds, their observations and the replay's world columns are split over a
+one-axis mesh (``WORLDS``); parameters, optimiser state, keys and counters are
+replicated.  The training loop is one global program under ``jit``: XLA
+partitions the batched physics along the world axis and reduces the gradient
+across devices.  The replay is the one place written per device: each device
+draws its share of a stratified batch from its own world columns
+(``sample_sharded``), so the batch, and hence the run, is the same on any
+device count up to the order of floating-point sums.
+
+Host devices on CPU must be chosen before JAX starts (``hostdevices``).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
+
+from sourceseek_jax import replay as replay_lib
+
+WORLDS = "worlds"
+
+
+class ShardingError(ValueError):
+    """A device count the worlds or the batch cannot be split over."""
+
+
+def make_mesh(num_devices: int | None = None) -> Mesh:
+    """A mesh of the first ``num_devices`` devices (default: all) along ``WORLDS``."""
+    devices = jax.devices()
+    n = len(devices) if num_devices is None else num_devices
+    if not 1 <= n <= len(devices):
+        raise ShardingError(f"--devices must be 1 to {len(devices)} (the {devices[0].platform} devices), got {n}")
+    return Mesh(devices[:n], (WORLDS,))
+
+
+def auto_mesh(num_envs: int, batch_size: int) -> Mesh:
+    """The most devices, up to all of them, that the worlds and the batch split over evenly."""
+    n = len(jax.devices())
+    while n > 1 and (num_envs % n or replay_lib.num_strata(batch_size, num_envs) % n):
+        n -= 1
+    return make_mesh(n)
+
+
+def check_divisible(mesh: Mesh, num_envs: int, batch_size: int) -> None:
+    """Raises ``ShardingError`` naming the field that does not split over the mesh."""
+    n = mesh.shape[WORLDS]
+    if num_envs % n:
+        raise ShardingError(f"num_envs: must be a multiple of the {n} devices, got {num_envs}")
+    strata = replay_lib.num_strata(batch_size, num_envs)
+    if strata % n:
+        raise ShardingError(
+            f"batch_size: gcd(batch_size, num_envs) = {strata} must be a multiple of the {n} devices, got {batch_size}"
+        )
+
+
+def carry_shardings(carry, mesh: Mesh, seed_axis: bool = False):
+    """Shardings of a training ``Carry`` (arrays or shape structs).
+
+    World-state leaves are split on their world axis (the first, after the
+    seed axis of a ``--num-seeds`` batch), the replay's per-world arrays on
+    their second; everything else is replicated.
+    """
+    lead = (None,) if seed_axis else ()
+    replicated = NamedSharding(mesh, P())
+    worlds0 = NamedSharding(mesh, P(*lead, WORLDS))
+    worlds1 = NamedSharding(mesh, P(*lead, None, WORLDS))
+    r = carry.replay
+    return carry.replace(
+        train=jax.tree.map(lambda _: replicated, carry.train),
+        replay=r.replace(
+            obs=worlds1,
+            action=worlds1,
+            reward=worlds1,
+            terminated=worlds1,
+            last=worlds1,
+            insert=replicated,
+            size=replicated,
+        ),
+        env=jax.tree.map(lambda _: worlds0, carry.env),
+        key=replicated,
+        iteration=replicated,
+    )
+
+
+def carry_shardings_of_replay(state: replay_lib.ReplayState, mesh: Mesh) -> replay_lib.ReplayState:
+    """Shardings of a replay alone: world columns split, counters replicated."""
+    return jax.tree.map(lambda spec: NamedSharding(mesh, spec), replay_specs(state))
+
+
+def replay_specs(state: replay_lib.ReplayState) -> replay_lib.ReplayState:
+    world_cols = P(None, WORLDS)
+    return state.replace(
+        obs=world_cols,
+        action=world_cols,
+        reward=world_cols,
+        terminated=world_cols,
+        last=world_cols,
+        insert=P(),
+        size=P(),
+    )
+
+
+def sample_sharded(
+    mesh: Mesh, state: replay_lib.ReplayState, key: jax.Array, batch_size: int, n_step: int, gamma: float
+) -> replay_lib.Batch:
+    """``replay.sample`` with each device drawing from its own world columns.
+
+    Gives the same batch as ``replay.sample`` on the whole buffer, its leading
+    axis split over the devices, without moving replay rows between devices.
+    """
+    n = mesh.shape[WORLDS]
+    total_worlds = state.action.shape[1]
+    strata_per_device = replay_lib.num_strata(batch_size, total_worlds) // n
+
+    def local(block, k):
+        first = jax.lax.axis_index(WORLDS) * strata_per_device
+        return replay_lib.sample_block(block, k, batch_size, n_step, gamma, first, total_worlds)
+
+    batch_spec = P(WORLDS)
+    out_specs = replay_lib.Batch(*(batch_spec,) * len(replay_lib.Batch.__dataclass_fields__))
+    return jax.shard_map(local, mesh=mesh, in_specs=(replay_specs(state), P()), out_specs=out_specs)(state, key)
+
+
+def sampler(mesh: Mesh | None):
+    """``sample(state, key, batch_size, n_step, gamma)`` for this mesh (plain without one)."""
+    if mesh is None or mesh.shape[WORLDS] == 1:
+        return replay_lib.sample
+    return functools.partial(sample_sharded, mesh)

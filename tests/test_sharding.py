@@ -1,0 +1,123 @@
+"""The world axis sharded over two host devices computes what one device does."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sourceseek_jax import cli, replay, sharding
+from sourceseek_jax.checkpoint import Checkpointer
+from sourceseek_jax.config import Config, EnvConfig, TrainConfig
+from sourceseek_jax.dqn import make_train
+
+pytestmark = pytest.mark.skipif(len(jax.devices()) < 2, reason="needs two XLA devices (tests/conftest.py sets them)")
+
+SMALL = Config(
+    env=EnvConfig(num_envs=16, num_trees=10),
+    train=TrainConfig(
+        iterations_per_epoch=12,
+        learning_starts=4,
+        replay_capacity=16 * 16,
+        batch_size=16,
+        hidden=(32, 16),
+        conv_features=(8, 8, 8),
+    ),
+)
+
+
+def _random_replay(rows, worlds, seed=0):
+    rng = np.random.default_rng(seed)
+    state = replay.init(rows, worlds, 3)
+    for _ in range(rows + 3):  # wraps
+        term = rng.random(worlds) < 0.1
+        state = replay.add(
+            state,
+            jnp.asarray(rng.normal(size=(worlds, 3)), jnp.float32),
+            jnp.asarray(rng.integers(0, 7, worlds)),
+            jnp.asarray(rng.normal(size=worlds), jnp.float32),
+            jnp.asarray(term),
+            jnp.asarray(term | (rng.random(worlds) < 0.1)),
+        )
+    return state
+
+
+@pytest.mark.parametrize("batch_size", [16, 4, 48])
+def test_sharded_sample_is_the_plain_sample(batch_size):
+    state = _random_replay(rows=12, worlds=8)
+    mesh = sharding.make_mesh(2)
+    placed = jax.device_put(state, sharding.carry_shardings_of_replay(state, mesh))
+    key = jax.random.key(7)
+    plain = jax.jit(lambda s, k: replay.sample(s, k, batch_size, 3, 0.9))(state, key)
+    split = jax.jit(lambda s, k: sharding.sample_sharded(mesh, s, k, batch_size, 3, 0.9))(placed, key)
+    assert split.obs.sharding.spec[0] == sharding.WORLDS  # each device drew its own share
+    for field in dataclasses.fields(replay.Batch):
+        np.testing.assert_array_equal(np.asarray(getattr(split, field.name)), np.asarray(getattr(plain, field.name)))
+
+
+def test_one_and_two_devices_train_alike():
+    one = make_train(SMALL)
+    carry1, m1 = jax.jit(one.run_epoch)(jax.jit(one.init)(one.root_key()))
+    two = make_train(SMALL, sharding.make_mesh(2))
+    start = two.init_placed(two.root_key())
+    assert start.env.obs.sharding.spec[0] == sharding.WORLDS
+    assert start.replay.obs.sharding.spec[1] == sharding.WORLDS
+    carry2, m2 = two.compile_epoch(start)(start)
+    assert carry2.env.obs.sharding.spec[0] == sharding.WORLDS  # stays split through the loop
+    # The worlds take the same actions and finish the same episodes.
+    np.testing.assert_array_equal(np.asarray(carry1.replay.action), np.asarray(carry2.replay.action))
+    np.testing.assert_array_equal(np.asarray(carry1.replay.last), np.asarray(carry2.replay.last))
+    assert float(m1["episodes"]) == float(m2["episodes"])
+    # Not bit for bit: XLA compiles the physics for 8 worlds per device instead of 16 and
+    # rounds some float32 sums differently; 12 control steps drift by about 2e-5.
+    np.testing.assert_allclose(np.asarray(carry1.env.obs), np.asarray(carry2.env.obs), rtol=1e-4, atol=1e-4)
+    # The gradient is also summed in another order over two devices.
+    for a, b in zip(jax.tree.leaves(carry1.train.params), jax.tree.leaves(carry2.train.params), strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(float(m1["loss"]), float(m2["loss"]), rtol=1e-4)
+
+
+def test_counts_that_do_not_split_are_refused_or_avoided():
+    mesh = sharding.make_mesh(2)
+    with pytest.raises(sharding.ShardingError, match="num_envs"):
+        sharding.check_divisible(mesh, num_envs=15, batch_size=15)
+    with pytest.raises(sharding.ShardingError, match="batch_size"):
+        sharding.check_divisible(mesh, num_envs=16, batch_size=9)
+    with pytest.raises(sharding.ShardingError, match="--devices"):
+        sharding.make_mesh(len(jax.devices()) + 1)
+    assert sharding.auto_mesh(num_envs=15, batch_size=15).size == 1
+    assert sharding.auto_mesh(num_envs=16, batch_size=16).size == 2
+
+
+TINY = [
+    "--num-envs", "16", "--num-trees", "10", "--epochs", "2", "--iterations-per-epoch", "8",
+    "--replay-capacity", "256", "--batch-size", "16", "--hidden", "32,16", "--conv-features", "8,8,8",
+    "--checkpoint-every-epochs", "1", "--no-progress",
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("extra", "field"), [(["--devices", "3"], "--devices"), (["--devices", "2", "--num-envs", "15"], "num_envs")]
+)
+def test_cli_refuses_device_counts_that_do_not_fit(tmp_path, capsys, extra, field):
+    assert cli.main(TINY + ["--runs-dir", str(tmp_path), "--run-name", "bad"] + extra) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and field in err
+    assert not (tmp_path / "bad").exists()
+
+
+def test_checkpoint_from_two_devices_resumes_on_one(tmp_path):
+    assert cli.main(TINY + ["--runs-dir", str(tmp_path), "--run-name", "r", "--devices", "2", "--epochs", "1"]) == 0
+    run_dir = tmp_path / "r"
+    config = cli.load_run_config(run_dir)
+    # The same run continued for another epoch on one device.
+    two_epochs = dataclasses.replace(config, train=dataclasses.replace(config.train, epochs=2))
+    (run_dir / "config.json").write_text(cli.json.dumps(cli.config_to_dict(two_epochs)))
+    assert cli.main(["--resume", str(run_dir), "--devices", "1", "--no-progress"]) == 0
+    trainer = make_train(two_epochs)
+    ckpt = Checkpointer(run_dir)
+    epoch, carry = ckpt.restore(trainer.init, trainer.root_key())
+    ckpt.close()
+    assert epoch == 2 and int(carry.iteration) == 16
+    assert all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree.leaves(carry.train.params))
