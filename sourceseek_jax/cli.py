@@ -41,6 +41,10 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
+#: Short spellings of some config flags.
+FLAG_ALIASES = {"scene_path": ("--scene",)}
+
+
 def _flag(name: str) -> str:
     return "--" + name.replace("_", "-")
 
@@ -87,6 +91,13 @@ def build_parser(defaults: Config) -> _Parser:
     run.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue the run in RUN_DIR")
     run.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.add_argument(
+        "--devices",
+        type=int,
+        default=None,
+        metavar="N",
+        help="devices the worlds are sharded over (default: all; on CPU one per core)",
+    )
     for section, cls, title in CONFIG_SECTIONS:
         add_config_flags(parser.add_argument_group(title), cls, getattr(defaults, section), section)
     return parser
@@ -106,6 +117,7 @@ def add_config_flags(group, cls, values, section: str, skip: tuple[str, ...] = (
         shown = ",".join(map(str, default)) if isinstance(default, tuple) else default
         group.add_argument(
             _flag(field.name),
+            *FLAG_ALIASES.get(field.name, ()),
             dest=f"{section}.{field.name}",
             type=kind,
             default=argparse.SUPPRESS,
@@ -188,12 +200,46 @@ def write_atomic(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+def checkpoint_bytes(config: Config) -> int:
+    """About what one checkpoint takes on disk: the replay dominates."""
+    per_transition = config.env.obs_size * 4 + 1 + 4 + 2
+    worlds = config.env.num_envs * 4096  # world states and forests, generously
+    return config.train.num_seeds * (config.train.replay_capacity * per_transition + worlds)
+
+
+def check_free_space(config: Config, directory: Path, flag: str) -> None:
+    """A ``UsageError`` when ``directory``'s disk cannot hold the checkpoints the run keeps."""
+    need = (config.train.keep_checkpoints + 1) * checkpoint_bytes(config)  # +1: the one being written
+    free = shutil.disk_usage(directory).free
+    if free < need:
+        raise UsageError(
+            f"{flag} {directory}: {free / 2**20:.0f} MiB free, the run's checkpoints need about "
+            f"{need / 2**20:.0f} MiB (keep_checkpoints + 1 = {config.train.keep_checkpoints + 1} of "
+            f"{checkpoint_bytes(config) / 2**20:.0f} MiB)"
+        )
+
+
+def _check_writable(directory: Path, flag: str) -> None:
+    try:
+        probe = directory / f".write-test-{os.getpid()}"
+        probe.write_text("ok")
+        probe.unlink()
+    except OSError as err:
+        raise UsageError(f"{flag} {directory}: cannot write there ({err.strerror})") from None
+
+
 def prepare_run_dir(config: Config, args: argparse.Namespace) -> Path:
-    """Creates (or checks, on resume) the run directory; nothing is written on error."""
+    """Creates (or checks, on resume) the run directory; nothing is written on error.
+
+    A directory that cannot be written, or a disk without room for the
+    checkpoints the run keeps, is reported here, before training starts.
+    """
     if args.resume:
         run_dir = Path(args.resume)
         if not run_dir.is_dir():
             raise UsageError(f"--resume {run_dir}: no such run directory")
+        _check_writable(run_dir, "--resume")
+        check_free_space(config, run_dir, "--resume")
         return run_dir
     name = args.run_name or f"{args.preset}-{time.strftime('%Y%m%d-%H%M%S')}"
     if "/" in name or name in ("", ".", ".."):
@@ -204,11 +250,10 @@ def prepare_run_dir(config: Config, args: argparse.Namespace) -> Path:
         raise UsageError(f"run directory {run_dir} exists; pass --overwrite to replace it or --resume {run_dir}")
     try:
         root.mkdir(parents=True, exist_ok=True)
-        probe = root / f".write-test-{os.getpid()}"
-        probe.write_text("ok")
-        probe.unlink()
     except OSError as err:
-        raise UsageError(f"--runs-dir {root}: cannot write there ({err.strerror})") from None
+        raise UsageError(f"--runs-dir {root}: cannot create it ({err.strerror})") from None
+    _check_writable(root, "--runs-dir")
+    check_free_space(config, root, "--runs-dir")
     if run_dir.exists():
         shutil.rmtree(run_dir)
     run_dir.mkdir()
@@ -238,6 +283,29 @@ class _Interrupt:
         return False
 
 
+def _check_scene(config: Config) -> None:
+    from sourceseek_jax.physics import SceneError, check_scene
+
+    try:
+        check_scene(config.env.scene_path, config.env.physics_dt_s)
+    except SceneError as err:
+        raise UsageError(f"--scene: {err}") from None
+
+
+def device_mesh(config: Config, devices: int | None):
+    """The device mesh of the run; a ``UsageError`` for a count that does not fit."""
+    from sourceseek_jax import sharding
+
+    try:
+        if devices is None:
+            return sharding.auto_mesh(config.env.num_envs, config.train.batch_size)
+        mesh = sharding.make_mesh(devices)
+        sharding.check_divisible(mesh, config.env.num_envs, config.train.batch_size)
+        return mesh
+    except sharding.ShardingError as err:
+        raise UsageError(str(err)) from None
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
@@ -247,6 +315,8 @@ def main(argv: list[str] | None = None) -> int:
             if given:
                 raise UsageError(f"--resume takes the run's own config; drop {', '.join(map(_flag, given))}")
             config = load_run_config(Path(args.resume))
+        _check_scene(config)
+        mesh = device_mesh(config, args.devices)
         run_dir = prepare_run_dir(config, args)
     except UsageError as err:
         print(f"train.py: error: {err}", file=sys.stderr)
@@ -255,5 +325,5 @@ def main(argv: list[str] | None = None) -> int:
 
     with _Interrupt() as interrupt:
         return run_training(
-            config, run_dir, resume=bool(args.resume), progress=not args.no_progress, interrupt=interrupt
+            config, run_dir, resume=bool(args.resume), progress=not args.no_progress, interrupt=interrupt, mesh=mesh
         )

@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from sourceseek_jax import replay as replay_lib
@@ -18,6 +19,19 @@ from sourceseek_jax.dqn import Trainer, make_train
 #: Fields of metrics.jsonl that measure wall-clock time; the only ones that
 #: differ between two runs of the same config and seed on the same machine.
 TIMING_FIELDS = ("env_steps_per_s", "wall_time_s")
+#: Exit code of a run stopped because its loss or parameters became non-finite.
+EXIT_NONFINITE = 3
+
+
+@jax.jit
+def _params_finite(train_state) -> jax.Array:
+    leaves = jax.tree.leaves((train_state.params, train_state.target_params))
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
+
+
+def learner_finite(carry, metrics: dict) -> bool:
+    """The epoch's losses and the parameters are all finite."""
+    return bool(np.all(np.isfinite(np.asarray(metrics["loss"])))) and bool(_params_finite(carry.train))
 
 
 def epoch_record(trainer: Trainer, epoch: int, metrics: dict, seconds: float) -> dict:
@@ -62,26 +76,29 @@ def read_metrics(path: Path, upto_epoch: int | None = None) -> list[dict]:
     return [r for r in rows if upto_epoch is None or r["epoch"] <= upto_epoch]
 
 
-def run_training(config: Config, run_dir: Path, resume: bool, progress: bool, interrupt) -> int:
-    """Trains ``config`` in ``run_dir``; returns the process exit code."""
+def run_training(config: Config, run_dir: Path, resume: bool, progress: bool, interrupt, mesh=None) -> int:
+    """Trains ``config`` in ``run_dir``, its worlds sharded over ``mesh``; returns the exit code."""
     from tqdm import tqdm
 
     from sourceseek_jax.plots import plot_training
 
     cfg = config.train
     print(f"run directory: {run_dir}")
-    trainer = make_train(config)
+    trainer = make_train(config, mesh)
+    if mesh is not None:
+        print(f"devices: {mesh.size} x {mesh.devices.flat[0].platform}, {config.env.num_envs // mesh.size} worlds each")
     checkpointer = Checkpointer(run_dir, keep=cfg.keep_checkpoints)
     key = trainer.root_key()
     if resume:
         try:
             start_epoch, carry = checkpointer.restore(trainer.init, key)
+            carry = trainer.place(carry)
         except CheckpointError as err:
             print(f"train.py: error: {err}", file=sys.stderr)
             return 2
         print(f"resumed from epoch {start_epoch} of {cfg.epochs}")
     else:
-        start_epoch, carry = 0, jax.jit(trainer.init)(key)
+        start_epoch, carry = 0, trainer.init_placed(key)
     rows = read_metrics(run_dir / "metrics.jsonl", upto_epoch=start_epoch)
     (run_dir / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
 
@@ -93,17 +110,21 @@ def run_training(config: Config, run_dir: Path, resume: bool, progress: bool, in
         f"({per_transition / (obs_bytes + 1 + 4 + 2):.3f} x one observation + action, reward, flags)"
     )
     started = time.perf_counter()
-    epoch_fn = jax.jit(trainer.run_epoch, donate_argnums=0).lower(carry).compile()
+    epoch_fn = trainer.compile_epoch(carry)
     print(f"compiled one epoch in {time.perf_counter() - started:.1f} s")
 
     bar = tqdm(total=cfg.epochs, initial=start_epoch, disable=not progress, unit="epoch", dynamic_ncols=True)
     epoch = start_epoch
+    diverged, last_good = False, None
     try:
         with (run_dir / "metrics.jsonl").open("a") as log:
             while epoch < cfg.epochs:
                 t0 = time.perf_counter()
                 carry, metrics = epoch_fn(carry)
                 metrics = jax.device_get(metrics)
+                if not learner_finite(carry, metrics):
+                    diverged, last_good = True, checkpointer.latest_epoch()  # this epoch is neither logged nor saved
+                    break
                 epoch += 1
                 record = epoch_record(trainer, epoch, metrics, time.perf_counter() - t0)
                 log.write(json.dumps(record) + "\n")
@@ -124,6 +145,14 @@ def run_training(config: Config, run_dir: Path, resume: bool, progress: bool, in
         bar.close()
         checkpointer.close()
     plot_training(read_metrics(run_dir / "metrics.jsonl"), run_dir)
+    if diverged:
+        kept = f"the last good checkpoint, epoch {last_good}, is kept" if last_good is not None else "none was saved"
+        print(
+            f"train.py: error: the loss or the parameters became non-finite in epoch {epoch + 1}; "
+            f"training stopped and {kept} in {run_dir} (lower learning_rate or reward_scale)",
+            file=sys.stderr,
+        )
+        return EXIT_NONFINITE
     if epoch < cfg.epochs:
         print(f"stopped after epoch {epoch} of {cfg.epochs}; continue with: python train.py --resume {run_dir}")
     else:

@@ -72,7 +72,9 @@ def test_run_directory_contents(full_run):
 def test_interrupted_and_resumed_run_matches_bit_for_bit(full_run, tmp_path):
     config, args = cli.parse_args(TINY + ["--runs-dir", str(tmp_path), "--run-name", "cut"])
     run_dir = cli.prepare_run_dir(config, args)
-    assert run_training(config, run_dir, resume=False, progress=False, interrupt=_StopAfter(run_dir, 1)) == 0
+    mesh = cli.device_mesh(config, None)  # the devices cli.main picks
+    stop = _StopAfter(run_dir, 1)
+    assert run_training(config, run_dir, resume=False, progress=False, interrupt=stop, mesh=mesh) == 0
     assert Checkpointer(run_dir).latest_epoch() == 1  # the interrupt saved a checkpoint first
     # Metrics written after the last checkpoint (as after a kill -9) are dropped on resume.
     with (run_dir / "metrics.jsonl").open("a") as f:
