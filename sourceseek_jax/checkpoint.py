@@ -5,11 +5,19 @@ states, keys, counters) is saved as its flat list of leaves; typed PRNG keys
 are stored as their raw key data, and empty arrays (orbax refuses them) are
 rebuilt from the carry's structure on restore.  Checkpoint steps count
 completed epochs.
+
+Each checkpoint also stores a SHA-256 digest of its leaves.  Orbax writes a
+checkpoint to a temporary directory and renames it when complete, so a run
+killed mid-save leaves no half-written step behind; a step whose files were
+damaged afterwards fails to read or to match its digest, and ``restore``
+falls back to the newest older step that is intact, with a warning.
 """
 
 from __future__ import annotations
 
+import hashlib
 import logging
+import sys
 from pathlib import Path
 
 import jax
@@ -37,6 +45,16 @@ def _storable_leaves(tree) -> dict:
         if leaf.size:
             out[f"{i:05d}"] = leaf
     return out
+
+
+def digest(stored: dict) -> str:
+    """SHA-256 over the leaves' names, shapes, dtypes and bytes."""
+    h = hashlib.sha256()
+    for name in sorted(stored):
+        a = np.ascontiguousarray(np.asarray(stored[name]))
+        h.update(f"{name}:{a.shape}:{a.dtype}".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
 
 
 def _rebuild(stored: dict, template):
@@ -68,27 +86,58 @@ class Checkpointer:
 
     def save(self, epoch: int, carry) -> None:
         """Writes the carry after ``epoch`` completed epochs (blocking, atomic)."""
-        self.manager.save(epoch, args=ocp.args.StandardSave(_storable_leaves(carry)), force=True)
+        leaves = jax.device_get(_storable_leaves(carry))
+        args = ocp.args.Composite(
+            state=ocp.args.StandardSave(leaves),
+            digest=ocp.args.JsonSave({"epoch": epoch, "sha256": digest(leaves)}),
+        )
+        self.manager.save(epoch, args=args, force=True)
         self.manager.wait_until_finished()
 
     def latest_epoch(self) -> int | None:
         return self.manager.latest_step()
 
+    def epochs(self) -> list[int]:
+        """Epochs with a checkpoint, oldest first."""
+        return sorted(self.manager.all_steps())
+
+    def _read(self, epoch: int, abstract: dict) -> dict:
+        try:
+            restored = self.manager.restore(
+                epoch,
+                args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract), digest=ocp.args.JsonRestore()),
+            )
+            stored, meta = dict(restored["state"]), restored["digest"]
+        except Exception as err:  # orbax raises many kinds; the path is what the user needs
+            raise CheckpointError(f"checkpoint {self.directory / str(epoch)} cannot be read: {err}") from None
+        if meta.get("sha256") != digest(stored):
+            raise CheckpointError(f"checkpoint {self.directory / str(epoch)} is corrupt (its digest does not match)")
+        return stored
+
     def restore(self, init_fn, key, epoch: int | None = None):
         """Restores a carry shaped like ``init_fn(key)`` (which is only traced, not run).
+
+        Without ``epoch``, the newest intact checkpoint: a newer one that cannot
+        be read or fails its digest is skipped with a warning on stderr.
 
         Raises:
           CheckpointError: naming the directory, when there is nothing to read.
         """
-        epoch = self.latest_epoch() if epoch is None else epoch
-        if epoch is None:
+        candidates = [epoch] if epoch is not None else self.epochs()[::-1]
+        if not candidates:
             raise CheckpointError(f"no checkpoint in {self.directory}")
-        try:
-            abstract = jax.eval_shape(lambda: _storable_leaves(init_fn(key)))
-            restored = self.manager.restore(epoch, args=ocp.args.StandardRestore(abstract))
-        except Exception as err:  # orbax raises many kinds; the path is what the user needs
-            raise CheckpointError(f"checkpoint {self.directory / str(epoch)} cannot be read: {err}") from None
-        return epoch, _rebuild(restored, jax.eval_shape(init_fn, key))
+        abstract = jax.eval_shape(lambda: _storable_leaves(init_fn(key)))
+        errors = []
+        for step in candidates:
+            try:
+                stored = self._read(step, abstract)
+            except CheckpointError as err:
+                errors.append(str(err))
+                if epoch is None:
+                    print(f"warning: {err}; trying an older checkpoint", file=sys.stderr)
+                continue
+            return step, _rebuild(stored, jax.eval_shape(init_fn, key))
+        raise CheckpointError(errors[0] if len(errors) == 1 else f"no intact checkpoint in {self.directory}")
 
     def close(self) -> None:
         self.manager.close()

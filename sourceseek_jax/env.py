@@ -239,8 +239,11 @@ class SourceSeekEnv:
         step_count = state.step_count + 1
         path_length = state.path_length_m + jnp.linalg.norm(pos - prev_pos)
         episode_return = state.episode_return + reward
-        terminated = collided | reached | ~finite
-        truncated = (step_count >= state.max_steps) & ~terminated
+        # Broken physics is not an outcome of the task: the episode is cut off
+        # (truncated, not terminated), so learning never bootstraps from it and
+        # the replay never samples its transition (see replay.py).
+        terminated = collided | reached
+        truncated = ((step_count >= state.max_steps) & ~terminated) | ~finite
         metrics = {
             "reward_distance": terms["distance"],
             "reward_goal": terms["goal"],

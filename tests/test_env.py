@@ -220,11 +220,11 @@ def test_world_mjcf_loads_in_mujoco(env, env_config, tmp_path):
     np.testing.assert_allclose(data.qpos[:3], np.asarray(state.data.qpos[:3]), atol=1e-4)
 
 
-def test_non_finite_physics_ends_the_episode_and_is_counted(env):
+def test_non_finite_physics_cuts_the_episode_off_and_is_counted(env):
     state = env.reset(jax.random.key(4))
     broken = state.replace(data=state.data.replace(qvel=state.data.qvel.at[0].set(jnp.nan)))
     after = jax.jit(env.step)(broken, jnp.int32(0))
-    assert bool(after.terminated) and float(after.metrics["nonfinite"]) == 1.0
+    assert bool(after.truncated) and not bool(after.terminated) and float(after.metrics["nonfinite"]) == 1.0
     assert float(after.metrics["collision"]) == 0.0 and float(after.reward) == 0.0
     assert bool(jnp.all(jnp.isfinite(after.obs)))
 

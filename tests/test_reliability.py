@@ -1,0 +1,285 @@
+"""Bad input, numeric faults and interrupted runs: clear errors, nothing lost or corrupted."""
+
+import dataclasses
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+import typing
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from sourceseek_jax import cli
+from sourceseek_jax.checkpoint import Checkpointer, trees_equal
+from sourceseek_jax.config import EnvConfig, TrainConfig
+from sourceseek_jax.dqn import make_train
+from sourceseek_jax.training import EXIT_NONFINITE, read_metrics
+
+ROOT = Path(__file__).resolve().parent.parent
+FIELDS = [(cls, f) for cls in (EnvConfig, TrainConfig) for f in dataclasses.fields(cls)]
+
+
+# Config and CLI ------------------------------------------------------------------
+def _candidates(cls, field) -> st.SearchStrategy[str]:
+    """Command-line texts for a field: mostly out of range or of the wrong kind."""
+    hint = typing.get_type_hints(cls)[field.name]
+    junk = st.sampled_from(["abc", "", "1e", "--", "nan", "inf", "-inf", "1,2", "-1", "0"])
+    if hint is int:
+        return st.one_of(junk, st.integers(-(10**6), 10**6).map(str), st.just("1.5"))
+    if hint is float:
+        return st.one_of(junk, st.floats(allow_nan=True, allow_infinity=True).map(repr))
+    if hint is bool:
+        return st.one_of(junk, st.sampled_from(["maybe", "2", "yes please"]))
+    if typing.get_origin(hint) is tuple:
+        return st.one_of(junk, st.lists(st.integers(-5, 5), max_size=4).map(lambda v: ",".join(map(str, v))))
+    return st.one_of(junk, st.text(max_size=12))
+
+
+def _rejected(argv: list[str]) -> str | None:
+    """The one-line error the CLI gives for ``argv``, or None when it accepts it."""
+    try:
+        config, _ = cli.parse_args(argv)
+        cli._check_scene(config)
+    except cli.UsageError as err:
+        return str(err)
+    return None
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(data=st.data())
+def test_any_rejected_value_gives_one_line_naming_the_field_exit_2_and_no_run_dir(data):
+    cls, field = data.draw(st.sampled_from(FIELDS))
+    value = data.draw(_candidates(cls, field))
+    flag = "--" + field.name.replace("_", "-")
+    argv = [f"{flag}={value}"]
+    message = _rejected(argv)
+    if message is None:
+        return  # a valid value: nothing to check without training
+    assert "\n" not in message
+    assert flag in message or field.name in message, message
+    with tempfile.TemporaryDirectory() as tmp:
+        runs = Path(tmp) / "runs"
+        with _captured_stderr() as err:
+            assert cli.main(argv + ["--runs-dir", str(runs)]) == cli.EXIT_USAGE
+        assert len(err.getvalue().strip().splitlines()) == 1
+        assert not runs.exists()
+
+
+class _captured_stderr:
+    def __enter__(self):
+        import io
+
+        self.buffer, self.saved = io.StringIO(), sys.stderr
+        sys.stderr = self.buffer
+        return self.buffer
+
+    def __exit__(self, *exc):
+        sys.stderr = self.saved
+        return False
+
+
+NO_RANGE = {"seed"}  # every integer seeds the run
+
+
+@pytest.mark.parametrize(("cls", "field"), FIELDS, ids=[f.name for _, f in FIELDS])
+def test_every_field_refuses_some_value_and_says_what_is_allowed(cls, field):
+    hint = typing.get_type_hints(cls)[field.name]
+    texts = ["abc", "nan", "-1", "0", "-1e9", "1e12", "inf", "", "0,0", "-3,4"]
+    messages = [m for m in (_rejected([f"--{field.name.replace('_', '-')}={t}"]) for t in texts) if m]
+    assert messages, f"{field.name}: no candidate value was refused"
+    if hint in (int, float) and field.name not in NO_RANGE:
+        ranged = [m for m in messages if "must be" in m]
+        assert ranged, f"{field.name}: no message states the allowed range: {messages}"
+    if hint is float:
+        assert _rejected([f"--{field.name.replace('_', '-')}=nan"]), f"{field.name} accepts nan"
+
+
+# Scenes ----------------------------------------------------------------------------
+QUAD = (ROOT / "scenes" / "quadrotor.xml").read_text()
+
+
+@pytest.mark.parametrize(
+    ("text", "problem"),
+    [
+        (None, "not found"),
+        ("<mujoco><worldbody><body>", "cannot be loaded"),
+        (QUAD.replace('<freejoint name="root"/>', ""), "free joint"),
+        (QUAD.replace('<motor name="thrust_rr"', '<!-- <motor name="thrust_rr"').replace(
+            'gear="0 0 1 0 0 -0.016"/>\n  </actuator>', 'gear="0 0 1 0 0 -0.016"/> -->\n  </actuator>'), "actuators"),
+        (QUAD.replace(
+            '<geom name="core" type="box" size="0.06 0.06 0.03" material="frame"/>',
+            '<geom name="core" type="box" size="0.06 0.06 0.03" contype="1" conaffinity="1"/>'
+            '<geom name="rod" type="cylinder" size="0.02 0.1" pos="0 0 -0.2" contype="1" conaffinity="1"/>',
+        ).replace('<flag contact="disable"/>', "").replace(
+            '<geom name="ground" type="plane"', '<geom name="crate" type="box" size="1 1 0.1" pos="0 0 -3" '
+            'contype="1" conaffinity="1"/><geom name="ground" type="plane"'), "MJX cannot run"),
+    ],
+    ids=["missing", "malformed", "no-free-joint", "three-actuators", "cylinder-box"],
+)  # fmt: skip
+def test_bad_scene_is_named_with_its_problem_exit_2_nothing_written(tmp_path, capsys, text, problem):
+    scene = tmp_path / "scene.xml"
+    if text is not None:
+        scene.write_text(text)
+    runs = tmp_path / "runs"
+    assert cli.main(["--scene", str(scene), "--runs-dir", str(runs)]) == cli.EXIT_USAGE
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert str(scene) in err and problem in err, err
+    assert "Traceback" not in err and not runs.exists()
+
+
+# Numeric faults ----------------------------------------------------------------------
+SMALL = ["--num-envs", "16", "--num-trees", "10", "--iterations-per-epoch", "6", "--replay-capacity", "256",
+         "--batch-size", "16", "--hidden", "32,16", "--conv-features", "4,4,4", "--no-progress"]  # fmt: skip
+
+
+def test_a_world_with_broken_physics_is_reset_counted_and_kept_out_of_learning():
+    config, _ = cli.parse_args(SMALL + ["--learning-starts", "0"])
+    trainer = make_train(config)
+    carry = jax.jit(trainer.init)(trainer.root_key())
+    data = carry.env.data
+    broken = carry.replace(env=carry.env.replace(data=data.replace(qvel=data.qvel.at[3, 0].set(jnp.nan))))
+    after, metrics = jax.jit(trainer.run_epoch)(broken)
+    assert float(metrics["nonfinite"]) == 1.0
+    row = 0  # the first iteration's row holds world 3's broken step
+    assert bool(after.replay.last[row, 3]) and not bool(after.replay.terminated[row, 3])  # a seam never sampled
+    assert bool(jnp.all(jnp.isfinite(after.env.data.qpos))) and bool(jnp.all(jnp.isfinite(after.replay.reward)))
+    assert all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree.leaves(after.train.params))
+
+
+def test_non_finite_loss_stops_training_and_keeps_the_last_good_checkpoint(tmp_path, capsys):
+    # Epoch 1 only collects (learning starts after it); learning with rewards of 1e38 then overflows.
+    argv = SMALL + ["--epochs", "3", "--learning-starts", "6", "--checkpoint-every-epochs", "1",
+                    "--reward-scale", "1e38", "--runs-dir", str(tmp_path), "--run-name", "boom"]  # fmt: skip
+    assert cli.main(argv) == EXIT_NONFINITE
+    err = capsys.readouterr().err
+    assert "non-finite" in err and "epoch 1, is kept" in err
+    run_dir = tmp_path / "boom"
+    assert Checkpointer(run_dir).epochs() == [1]
+    config = cli.load_run_config(run_dir)
+    trainer = make_train(config)
+    _, carry = Checkpointer(run_dir).restore(trainer.init, trainer.root_key())
+    assert all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree.leaves(carry.train.params))
+
+
+# Corrupt checkpoints and the disk -----------------------------------------------------
+def test_corrupt_newest_checkpoint_falls_back_to_the_previous_one(tmp_path, capsys):
+    argv = SMALL + ["--epochs", "2", "--checkpoint-every-epochs", "1", "--runs-dir", str(tmp_path), "--run-name", "c"]
+    assert cli.main(argv) == 0
+    run_dir = tmp_path / "c"
+    config = cli.load_run_config(run_dir)
+    trainer = make_train(config)
+    ckpt = Checkpointer(run_dir)
+    _, good = ckpt.restore(trainer.init, trainer.root_key(), epoch=1)
+    # Flip bytes in the largest data file of epoch 2 (the replay), as a bad disk would.
+    files = sorted(
+        (p for p in (run_dir / "checkpoints" / "2").rglob("*") if p.is_file()), key=lambda p: p.stat().st_size
+    )
+    blob = bytearray(files[-1].read_bytes())
+    for i in range(len(blob) // 3, len(blob) // 3 + 64):
+        blob[i] ^= 0xFF
+    files[-1].write_bytes(bytes(blob))
+    capsys.readouterr()
+    epoch, carry = ckpt.restore(trainer.init, trainer.root_key())
+    assert epoch == 1 and trees_equal(carry, good)
+    assert "warning" in capsys.readouterr().err
+    ckpt.close()
+
+
+def test_a_disk_without_room_for_the_checkpoints_is_refused_before_training(tmp_path, capsys, monkeypatch):
+    usage = shutil.disk_usage(tmp_path)
+    monkeypatch.setattr(cli.shutil, "disk_usage", lambda p: usage._replace(free=10 * 2**20))
+    assert cli.main(["--runs-dir", str(tmp_path / "runs"), "--run-name", "x"]) == cli.EXIT_USAGE
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "MiB free" in err and "--runs-dir" in err
+    assert not (tmp_path / "runs" / "x").exists()
+
+
+def test_a_runs_dir_that_cannot_be_created_is_refused(tmp_path, capsys):
+    (tmp_path / "file").write_text("not a directory")
+    assert cli.main(["--runs-dir", str(tmp_path / "file" / "runs")]) == cli.EXIT_USAGE
+    assert "--runs-dir" in capsys.readouterr().err
+
+
+# Interrupted processes -------------------------------------------------------------------
+TINY = SMALL + ["--epochs", "8", "--checkpoint-every-epochs", "1"]
+
+
+def _env(cache: Path) -> dict:
+    env = dict(os.environ)
+    env["JAX_COMPILATION_CACHE_DIR"] = str(cache)  # later processes skip most of the compiling
+    env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
+    return env
+
+
+def _train(args, env, **kw):
+    return subprocess.Popen([sys.executable, str(ROOT / "train.py"), *args], env=env, cwd=ROOT, text=True, **kw)
+
+
+def _latest(run_dir: Path) -> int:
+    steps = [int(p.name) for p in (run_dir / "checkpoints").glob("*") if p.name.isdigit()]
+    return max(steps, default=0)
+
+
+def _wait_for_checkpoint_after(run_dir: Path, epoch: int, proc, timeout=240.0) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if _latest(run_dir) > epoch:
+            return True
+        if proc.poll() is not None:
+            return False
+        time.sleep(0.05)
+    raise TimeoutError(f"no checkpoint after epoch {epoch} in {timeout} s")
+
+
+def test_kill_9_at_random_moments_then_resume_matches_an_uninterrupted_run(tmp_path):
+    env = _env(tmp_path / "cache")
+    runs = ["--runs-dir", str(tmp_path)]
+    full = _train(TINY + runs + ["--run-name", "full"], env, stdout=subprocess.DEVNULL)
+    assert full.wait(timeout=600) == 0
+    run_dir = tmp_path / "cut"
+    rng = random.Random(0)
+    args = TINY + runs + ["--run-name", "cut"]
+    kills = 0
+    while kills < 3:
+        proc = _train(args, env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        if not _wait_for_checkpoint_after(run_dir, _latest(run_dir), proc):
+            break  # finished before it could be killed
+        time.sleep(rng.uniform(0.0, 1.0))  # anywhere: mid-epoch, mid-save
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        kills += 1
+        args = ["--resume", str(run_dir), "--no-progress"]
+    assert kills >= 2
+    assert _train(["--resume", str(run_dir), "--no-progress"], env, stdout=subprocess.DEVNULL).wait(timeout=600) == 0
+    config = cli.load_run_config(run_dir)
+    trainer = make_train(config)
+    (ea, a), (eb, b) = (Checkpointer(d).restore(trainer.init, trainer.root_key()) for d in (tmp_path / "full", run_dir))
+    assert ea == eb == 8
+    assert trees_equal(a, b)
+    assert [r["epoch"] for r in read_metrics(run_dir / "metrics.jsonl")] == list(range(1, 9))
+
+
+def test_ctrl_c_saves_a_checkpoint_exits_0_and_says_how_to_resume(tmp_path):
+    env = _env(tmp_path / "cache")
+    run_dir = tmp_path / "int"
+    proc = _train(TINY + ["--runs-dir", str(tmp_path), "--run-name", "int", "--epochs", "1000"], env,
+                  stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
+    assert _wait_for_checkpoint_after(run_dir, 0, proc)
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 0
+    assert f"--resume {run_dir}" in out
+    stopped = _latest(run_dir)
+    assert 1 <= stopped < 1000
+    rows = (run_dir / "metrics.jsonl").read_text().splitlines()
+    assert len(rows) == stopped  # the epoch it finished was saved, nothing after
