@@ -149,6 +149,8 @@ def parse_args(argv: list[str]) -> tuple[Config, argparse.Namespace]:
     for dest, value in vars(args).items():
         if "." in dest:
             section, name = dest.split(".", 1)
+            if isinstance(value, list):  # argparse turns "--flag=--" into [] without calling the type
+                raise UsageError(f"{_flag(name)}: expected a value, got {value!r}")
             overrides[section][name] = value
     try:
         config = Config(
@@ -289,7 +291,7 @@ def _check_scene(config: Config) -> None:
     try:
         check_scene(config.env.scene_path, config.env.physics_dt_s)
     except SceneError as err:
-        raise UsageError(f"--scene: {err}") from None
+        raise UsageError(f"--scene-path (--scene): {err}") from None
 
 
 def device_mesh(config: Config, devices: int | None):

@@ -29,6 +29,14 @@ def _require(ok: bool, field: str, allowed: str, value) -> None:
         raise ValueError(f"{field} must be {allowed}, got {value!r}")
 
 
+def _require_finite(config) -> None:
+    """Every float field is a finite number (checked before the ranges, which assume it)."""
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if isinstance(value, float):
+            _require(math.isfinite(value), f.name, "a finite number", value)
+
+
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
     """One drone world: physics, forest, source, sensor, reward and observation.
@@ -76,6 +84,7 @@ class EnvConfig:
     )
 
     def __post_init__(self):
+        _require_finite(self)
         _require(self.num_envs >= 1, "num_envs", "an integer >= 1", self.num_envs)
         _require(self.physics_dt_s > 0, "physics_dt_s", "> 0", self.physics_dt_s)
         ratio = self.control_period_s / self.physics_dt_s if self.physics_dt_s > 0 else 0
@@ -258,6 +267,7 @@ class TrainConfig:
     keep_checkpoints: int = param(3, "checkpoints kept")
 
     def __post_init__(self):
+        _require_finite(self)
         _require(self.num_seeds >= 1, "num_seeds", "an integer >= 1", self.num_seeds)
         _require(self.epochs >= 1, "epochs", "an integer >= 1", self.epochs)
         _require(self.iterations_per_epoch >= 1, "iterations_per_epoch", ">= 1", self.iterations_per_epoch)

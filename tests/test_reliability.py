@@ -211,7 +211,8 @@ def test_a_runs_dir_that_cannot_be_created_is_refused(tmp_path, capsys):
 
 
 # Interrupted processes -------------------------------------------------------------------
-TINY = SMALL + ["--epochs", "8", "--checkpoint-every-epochs", "1"]
+# Epochs long enough (a few tenths of a second) for a kill to land inside one.
+TINY = SMALL + ["--epochs", "8", "--checkpoint-every-epochs", "1", "--iterations-per-epoch", "150"]
 
 
 def _env(cache: Path) -> dict:
@@ -251,12 +252,16 @@ def test_kill_9_at_random_moments_then_resume_matches_an_uninterrupted_run(tmp_p
     args = TINY + runs + ["--run-name", "cut"]
     kills = 0
     while kills < 3:
-        proc = _train(args, env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        proc = _train(args, env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         if not _wait_for_checkpoint_after(run_dir, _latest(run_dir), proc):
+            err = proc.communicate()[1]
+            assert proc.returncode == 0, err
             break  # finished before it could be killed
-        time.sleep(rng.uniform(0.0, 1.0))  # anywhere: mid-epoch, mid-save
+        time.sleep(rng.uniform(0.0, 0.5))  # anywhere: mid-epoch, mid-save
         proc.send_signal(signal.SIGKILL)
-        proc.wait()
+        proc.communicate()
+        if proc.returncode != -signal.SIGKILL:
+            break  # it had already finished
         kills += 1
         args = ["--resume", str(run_dir), "--no-progress"]
     assert kills >= 2
