@@ -1,0 +1,131 @@
+"""Gymnasium adapter: ``SourceSeek-v0``, one world or a vector of N, on the jitted worlds.
+
+Importing this module registers the id (it needs the optional ``gym`` extra,
+``pip install -e '.[gym]'``)::
+
+    import gymnasium
+    import sourceseek_jax.gym_env  # noqa: F401  (registers SourceSeek-v0)
+
+    env = gymnasium.make("SourceSeek-v0", num_trees=20)         # one world
+    envs = gymnasium.make_vec("SourceSeek-v0", num_envs=512,     # 512 worlds, one jitted step
+                              vectorization_mode="vector_entry_point")
+
+or, without the import, ``gymnasium.make("sourceseek_jax.gym_env:SourceSeek-v0")``.
+Keyword arguments are ``EnvConfig`` fields.  Observations are float32 vectors
+laid out as ``env.observation_layout``; actions are the seven velocity
+set-points.  An episode ends in the env itself (goal, collision, or its
+horizon), so no ``TimeLimit`` is added.  The vector env resets a finished
+world in the same step (``AutoresetMode.SAME_STEP``): the last observation of
+the ended episode is in ``info["final_obs"]``, flagged by ``info["_final_obs"]``.
+Every step crosses from NumPy to JAX and back; for training, the jitted loop
+in ``sourceseek_jax.dqn`` is the fast path.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import gymnasium
+import jax
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+
+from sourceseek_jax.config import NUM_ACTIONS, EnvConfig
+from sourceseek_jax.env import SourceSeekEnv
+from sourceseek_jax.wrappers import AutoResetVecEnv
+
+ENV_ID = "SourceSeek-v0"
+#: Per-world metrics copied into ``info`` (NumPy arrays in the vector env).
+INFO_KEYS = ("success", "collision", "distance_m", "signal", "episode_return", "episode_length")
+
+
+def _config(num_envs: int, overrides: dict) -> EnvConfig:
+    known = {f.name for f in dataclasses.fields(EnvConfig)}
+    unknown = sorted(set(overrides) - known)
+    if unknown:
+        raise TypeError(f"{ENV_ID}: unknown EnvConfig field(s) {', '.join(unknown)}")
+    return EnvConfig(**{**overrides, "num_envs": num_envs})
+
+
+def _obs_space(config: EnvConfig) -> spaces.Box:
+    return spaces.Box(-np.inf, np.inf, shape=(config.obs_size,), dtype=np.float32)
+
+
+def _seed_key(np_random: np.random.Generator) -> jax.Array:
+    return jax.random.key(int(np_random.integers(0, 2**31 - 1)))
+
+
+class SourceSeekGymEnv(gymnasium.Env):
+    """One world as a ``gymnasium.Env`` (a batch of one of the jitted worlds)."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, **config_overrides):
+        self.config = _config(1, config_overrides)
+        self._env = SourceSeekEnv(self.config)
+        self._reset = jax.jit(jax.vmap(self._env.reset))
+        self._step = jax.jit(jax.vmap(self._env.step))
+        self.observation_space = _obs_space(self.config)
+        self.action_space = spaces.Discrete(NUM_ACTIONS)
+        self._state = None
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self._state = self._reset(_seed_key(self.np_random)[None])
+        return np.asarray(self._state.obs[0]), {}
+
+    def step(self, action):
+        if self._state is None:
+            raise RuntimeError(f"{ENV_ID}: call reset() before step()")
+        if not self.action_space.contains(action):
+            raise ValueError(f"{ENV_ID}: action must be an integer in [0, {NUM_ACTIONS}), got {action!r}")
+        self._state = self._step(self._state, np.asarray([action], np.int32))
+        s = jax.device_get(self._state)
+        info = {k: float(s.metrics[k][0]) for k in INFO_KEYS}
+        return s.obs[0], float(s.reward[0]), bool(s.terminated[0]), bool(s.truncated[0]), info
+
+
+class SourceSeekVectorEnv(VectorEnv):
+    """``num_envs`` worlds stepped by one jitted call; finished worlds reset in the same step."""
+
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.SAME_STEP}
+
+    def __init__(self, num_envs: int = 512, **config_overrides):
+        self.config = _config(num_envs, config_overrides)
+        self.num_envs = num_envs
+        self._vec = AutoResetVecEnv(SourceSeekEnv(self.config))
+        self._reset = jax.jit(self._vec.reset)
+        self._step = jax.jit(self._vec.step)
+        self.single_observation_space = _obs_space(self.config)
+        self.single_action_space = spaces.Discrete(NUM_ACTIONS)
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(num_envs, self.config.obs_size), dtype=np.float32)
+        self.action_space = spaces.MultiDiscrete(np.full(num_envs, NUM_ACTIONS))
+        self._state = None
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        keys = jax.random.split(_seed_key(self.np_random), self.num_envs)
+        self._state = self._reset(keys)
+        return np.asarray(self._state.obs), {}
+
+    def step(self, actions):
+        if self._state is None:
+            raise RuntimeError(f"{ENV_ID}: call reset() before step()")
+        actions = np.asarray(actions)
+        if actions.shape != (self.num_envs,) or not self.action_space.contains(actions.astype(np.int64)):
+            raise ValueError(f"{ENV_ID}: actions must be {self.num_envs} integers in [0, {NUM_ACTIONS})")
+        self._state = self._step(self._state, actions.astype(np.int32))
+        s = jax.device_get(self._state)
+        done = s.terminated | s.truncated
+        info = {k: np.asarray(s.metrics[k]) for k in INFO_KEYS}
+        info["final_obs"] = np.where(done[:, None], s.final_obs, np.nan).astype(np.float32)
+        info["_final_obs"] = done
+        return s.obs, s.reward.astype(np.float32), s.terminated, s.truncated, info
+
+
+gymnasium.register(
+    ENV_ID,
+    entry_point="sourceseek_jax.gym_env:SourceSeekGymEnv",
+    vector_entry_point="sourceseek_jax.gym_env:SourceSeekVectorEnv",
+)
