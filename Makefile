@@ -11,7 +11,7 @@ $(VENV)/.installed: pyproject.toml
 	$(PY) -m pip install -q -e '.[dev]'
 	touch $@
 
-.PHONY: install train test lint bench evaluate
+.PHONY: install train test lint bench bench-peer soak evaluate
 install: $(VENV)/.installed
 
 train: $(VENV)/.installed
@@ -25,8 +25,17 @@ lint: $(VENV)/.installed
 	$(PY) -m ruff check sourceseek_jax tests benchmarks train.py
 
 bench: $(VENV)/.installed
+	$(PY) benchmarks/physics.py
 	$(PY) benchmarks/env_throughput.py
-	$(PY) benchmarks/train_throughput.py
+	$(PY) benchmarks/train_throughput.py --out docs
+
+# Stable-Baselines3 and torch (CPU build) only here, never for training or tests.
+bench-peer: $(VENV)/.installed
+	$(PY) -m pip install -q -e '.[bench]'
+	$(PY) benchmarks/peer_sb3.py
+
+soak: $(VENV)/.installed
+	$(PY) benchmarks/soak.py
 
 evaluate: $(VENV)/.installed
 	$(PY) -m sourceseek_jax.evaluate --run $(RUN) --plots

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import os
 import platform
+import subprocess
 import sys
 import time
 
@@ -35,3 +37,21 @@ def machine_line() -> str:
 
 def command_line() -> str:
     return "command: python " + " ".join(sys.argv)
+
+
+def run_with_devices(script: str, args: list[str], devices: int) -> dict:
+    """Runs ``script args`` in a fresh process with ``devices`` XLA host devices; its last JSON line.
+
+    The host device count is fixed when JAX starts, so each count needs its own
+    process.  One device keeps XLA's default (every core in one device, with
+    multi-threaded Eigen); several get one single-threaded device per core.
+    """
+    env = dict(os.environ)
+    env.pop("XLA_FLAGS", None)
+    if devices > 1:
+        env["XLA_FLAGS"] = (
+            f"--xla_force_host_platform_device_count={devices} "
+            "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+        )
+    out = subprocess.run([sys.executable, script, *args], env=env, check=True, capture_output=True, text=True).stdout
+    return json.loads(out.strip().splitlines()[-1])

@@ -1,12 +1,19 @@
-"""Env steps/s of the whole training loop, against the worlds stepped alone.
+"""Env steps/s of the whole training loop, on one device and on one device per core.
 
-Reproduce: ``python benchmarks/train_throughput.py [--num-envs 512] [--iterations 50]``.
+Reproduce: ``python benchmarks/train_throughput.py [--num-envs 512 2048 8192] [--iterations 50]``.
 
 Measures, in this run on this machine, the default preset's scanned epoch
 (act, step every world, store, one gradient update per iteration) with a full
-replay, its compile time, the replay's bytes per transition, and, as the
-reference, the same epoch with learning switched off (acting and stepping
-only).
+replay, for each world count:
+
+* on one XLA device (XLA's default on CPU, every core in one device), and
+* with the worlds sharded over one host device per core (``train.py``'s
+  default), with the same epoch, acting and stepping only, as the reference
+  of what the loop costs beyond collection;
+
+plus compile time and the replay's bytes per transition.  Each point runs in
+its own process, because the host device count is fixed when JAX starts.
+Writes ``train_throughput.png`` (env steps/s against worlds) to ``--out``.
 """
 
 from __future__ import annotations
@@ -18,24 +25,28 @@ import os
 import sys
 import time
 
-import jax
-
-sys.path.insert(0, os.path.dirname(__file__))
-from _common import command_line, machine_line  # noqa: E402
-
-from sourceseek_jax import replay as replay_lib  # noqa: E402
-from sourceseek_jax.config import Config, default_config  # noqa: E402
-from sourceseek_jax.dqn import make_train  # noqa: E402
+HERE = os.path.dirname(os.path.abspath(__file__))
+TARGETS = {"train_1dev_512": 20000, "train_all_512": 50000, "compile_s": 60}
 
 
-def measure(config: Config, repeats: int = 3) -> tuple[float, float, float]:
-    """(env steps/s, compile seconds, replay bytes per transition) of one epoch."""
-    trainer = make_train(config)
-    carry = jax.jit(trainer.init)(trainer.root_key())
+def measure(num_envs: int, iterations: int, learn: bool, devices: int, repeats: int = 3) -> dict:
+    """One point, in this process (JAX already configured for ``devices``)."""
+    import jax
+
+    from sourceseek_jax import replay as replay_lib
+    from sourceseek_jax.config import Config, default_config
+    from sourceseek_jax.dqn import make_train
+    from sourceseek_jax.sharding import make_mesh
+
+    base = default_config()
+    env = dataclasses.replace(base.env, num_envs=num_envs)
+    train = dataclasses.replace(base.train, iterations_per_epoch=iterations, learning_starts=0 if learn else 10**9)
+    config = Config(env=env, train=train)
+    trainer = make_train(config, make_mesh(devices) if devices > 1 else None)
+    carry = trainer.init_placed(trainer.root_key())
     t0 = time.perf_counter()
-    epoch = jax.jit(trainer.run_epoch, donate_argnums=0).lower(carry).compile()
+    epoch = trainer.compile_epoch(carry)
     compile_s = time.perf_counter() - t0
-    per_transition = replay_lib.bytes_per_transition(carry.replay)
     carry, _ = epoch(carry)  # warm-up; also puts data into the replay
     jax.block_until_ready(carry)
     best = float("inf")
@@ -44,49 +55,129 @@ def measure(config: Config, repeats: int = 3) -> tuple[float, float, float]:
         carry, metrics = epoch(carry)
         jax.block_until_ready(metrics)
         best = min(best, time.perf_counter() - t0)
-    steps = config.env.num_envs * config.train.iterations_per_epoch * config.train.num_seeds
-    return steps / best, compile_s, per_transition
+    return {
+        "num_envs": num_envs,
+        "devices": devices,
+        "learn": learn,
+        "env_steps_per_s": round(num_envs * iterations / best),
+        "compile_s": round(compile_s, 1),
+        "replay_bytes_per_transition": replay_lib.bytes_per_transition(carry.replay),
+        "obs_plus_fields_bytes": env.obs_size * 4 + 1 + 4 + 2,
+    }
+
+
+def run_point(num_envs: int, iterations: int, learn: bool, devices: int) -> dict:
+    """``measure`` in a fresh process with ``devices`` host devices."""
+    from _common import run_with_devices
+
+    return run_with_devices(
+        __file__, ["--point", str(num_envs), str(iterations), str(int(learn)), str(devices)], devices
+    )
+
+
+def plot(results: list[dict], path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for devices in sorted({r["devices"] for r in results}):
+        for learn, style in ((True, "-o"), (False, "--s")):
+            pts = sorted(
+                (r["num_envs"], r["env_steps_per_s"])
+                for r in results
+                if r["devices"] == devices and r["learn"] == learn
+            )
+            if pts:
+                label = f"{'training loop' if learn else 'collect only'}, {devices} device{'s' if devices > 1 else ''}"
+                ax.plot(*zip(*pts, strict=True), style, label=label)
+    ax.set_xscale("log", base=2)
+    ax.set_xlabel("worlds")
+    ax.set_ylabel("env steps / s")
+    ax.set_title("Training throughput (default preset, 10 physics steps per action)")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--num-envs", type=int, default=512)
+    parser.add_argument("--num-envs", type=int, nargs="+", default=[512, 2048, 8192])
     parser.add_argument("--iterations", type=int, default=50, help="iterations per timed epoch")
+    parser.add_argument("--devices", type=int, default=None, help="the many-device count (default: one per core)")
+    parser.add_argument("--out", default=".", help="folder for train_throughput.png")
+    parser.add_argument("--point", nargs=4, type=int, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
-    base = default_config()
-    env = dataclasses.replace(base.env, num_envs=args.num_envs)
-    train = dataclasses.replace(base.train, iterations_per_epoch=args.iterations, learning_starts=0)
-    config = Config(env=env, train=train)
-    sps, compile_s, per_transition = measure(config)
-    ref_sps, _, _ = measure(Config(env=env, train=dataclasses.replace(train, learning_starts=10**9)))
-    obs_plus = env.obs_size * 4 + 1 + 4 + 2
-    result = {
+    if args.point:
+        num_envs, iterations, learn, devices = args.point
+        print(json.dumps(measure(num_envs, iterations, bool(learn), devices)))
+        return
+
+    sys.path.insert(0, HERE)
+    from _common import command_line
+
+    from sourceseek_jax.hostdevices import cpu_cores
+
+    many = args.devices or cpu_cores()
+    results = []
+    for n in args.num_envs:
+        for devices in sorted({1, many}):
+            for learn in (True, False):
+                results.append(run_point(n, args.iterations, learn, devices))
+                print(json.dumps({"benchmark": "train_throughput_point", **results[-1]}), flush=True)
+
+    def sps(n, devices, learn=True):
+        return next(
+            r["env_steps_per_s"] for r in results if (r["num_envs"], r["devices"], r["learn"]) == (n, devices, learn)
+        )
+
+    first = results[0]
+    per_transition = first["replay_bytes_per_transition"]
+    ratio = per_transition / first["obs_plus_fields_bytes"]
+    n0 = args.num_envs[0]
+    compile_s = max(r["compile_s"] for r in results if r["learn"])
+    summary = {
         "benchmark": "train_throughput",
-        "num_envs": env.num_envs,
-        "substeps": env.substeps,
-        "train_env_steps_per_s": round(sps),
-        "collect_only_env_steps_per_s": round(ref_sps),
-        "train_vs_collect_only": round(sps / ref_sps, 3),
-        "compile_s": round(compile_s, 1),
+        "num_envs": n0,
+        "devices": many,
+        "train_env_steps_per_s_1dev": sps(n0, 1),
+        "train_env_steps_per_s_all": sps(n0, many),
+        "all_vs_1dev": round(sps(n0, many) / sps(n0, 1), 2),
+        "collect_only_env_steps_per_s_all": sps(n0, many, False),
+        "train_vs_collect_only_all": round(sps(n0, many) / sps(n0, many, False), 2),
+        "compile_s_max": compile_s,
         "replay_bytes_per_transition": per_transition,
-        "replay_bytes_ratio_to_one_obs_plus_fields": round(per_transition / obs_plus, 3),
-        "target_train_env_steps_per_s": 20000,
-        "target_compile_s": 60,
+        "replay_bytes_ratio_to_one_obs_plus_fields": round(ratio, 3),
+        "targets": TARGETS,
     }
+    from _common import machine_line
+
     print(machine_line())
     print(command_line())
-    print(json.dumps(result))
-    print(f"{'what':<48}{'value':>12}")
-    print(f"{'training loop, env steps/s (' + str(env.num_envs) + ' worlds)':<48}{sps:>12,.0f}")
-    print(f"{'collect only (act + step + store), env steps/s':<48}{ref_sps:>12,.0f}")
-    print(f"{'training / collect only':<48}{sps / ref_sps:>12.2f}")
-    print(f"{'compile one epoch, s':<48}{compile_s:>12.1f}")
-    print(f"{'replay bytes per transition':<48}{per_transition:>12.1f}")
-    print(f"{'  / (one observation + action, reward, flags)':<48}{per_transition / obs_plus:>12.3f}")
+    print(json.dumps(summary))
+    print(f"{'worlds':>8}{'1 device':>14}{f'{many} devices':>14}{'ratio':>8}{'collect only':>14}{'compile s':>11}")
+    for n in args.num_envs:
+        c = max(r["compile_s"] for r in results if r["num_envs"] == n and r["learn"])
+        one, all_, collect = sps(n, 1), sps(n, many), sps(n, many, False)
+        print(f"{n:>8}{one:>14,}{all_:>14,}{all_ / one:>8.2f}{collect:>14,}{c:>11.1f}")
+    print(f"(training-loop env steps/s; 'collect only' = act + step + store on {many} devices)")
     print(
-        f"target >= 20,000 env steps/s: {'meets' if sps >= 20000 else 'MISSES'} ({sps:,.0f}); "
-        f"compile < 60 s: {'meets' if compile_s < 60 else 'MISSES'} ({compile_s:.1f} s)"
+        f"replay: {per_transition:.1f} bytes per transition = {ratio:.3f} x (one observation + action, reward, flags)"
     )
+    best = max(sps(n0, 1), sps(n0, many))
+    for what, value, target in (
+        (f"#3 target >= 20,000 env steps/s at {n0} worlds", best, 20000),
+        (f"#5 target >= 50,000 env steps/s at {n0} worlds, {many} devices", sps(n0, many), 50000),
+    ):
+        print(f"{what}: {'meets' if value >= target else 'MISSES'} ({value:,})")
+    print(f"compile < 60 s: {'meets' if compile_s < 60 else 'MISSES'} ({compile_s:.1f} s)")
+    os.makedirs(args.out, exist_ok=True)
+    path = os.path.join(args.out, "train_throughput.png")
+    plot(results, path)
+    print(f"plot: {path}")
 
 
 if __name__ == "__main__":
