@@ -40,7 +40,9 @@ def measure(num_envs: int, iterations: int, learn: bool, devices: int, repeats: 
 
     base = default_config()
     env = dataclasses.replace(base.env, num_envs=num_envs)
-    train = dataclasses.replace(base.train, iterations_per_epoch=iterations, learning_starts=0 if learn else 10**9)
+    train = dataclasses.replace(
+        base.train, iterations_per_epoch=iterations, learning_starts=0, updates_per_iteration=1 if learn else 0
+    )
     config = Config(env=env, train=train)
     trainer = make_train(config, make_mesh(devices) if devices > 1 else None)
     carry = trainer.init_placed(trainer.root_key())

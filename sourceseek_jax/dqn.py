@@ -53,7 +53,7 @@ def epsilon(iteration: jax.Array, eps_max: float, eps_min: float, stop_decay: fl
 
 def learning_rate_schedule(cfg: TrainConfig) -> optax.Schedule:
     """Step decay: x ``lr_decay`` every ``lr_decay_epochs`` epochs (counted in updates)."""
-    updates_per_epoch = cfg.iterations_per_epoch * cfg.updates_per_iteration
+    updates_per_epoch = max(1, cfg.iterations_per_epoch * cfg.updates_per_iteration)
     return optax.exponential_decay(
         cfg.learning_rate,
         transition_steps=cfg.lr_decay_epochs * updates_per_epoch,
@@ -195,16 +195,16 @@ def make_iteration(
     update = make_update_step(cfg, network, optimizer)
 
     def learn(train: TrainState, replay: replay_lib.ReplayState, key: jax.Array):
+        if cfg.updates_per_iteration == 0:  # collection only
+            zero = jnp.zeros(())
+            return train, {"loss": zero, "q_mean": zero, "grad_norm": zero}
+
         def one(train, k):
             batch = sample(replay, k, cfg.batch_size, cfg.n_step, cfg.gamma)
             return update(train, batch)
 
         train, metrics = jax.lax.scan(one, train, jax.random.split(key, cfg.updates_per_iteration))
         return train, jax.tree.map(jnp.mean, metrics)
-
-    def skip(train, replay, key):
-        zero = jnp.zeros(())
-        return train, {"loss": zero, "q_mean": zero, "grad_norm": zero}
 
     def iteration(carry: Carry, _):
         key, k_act, k_learn = jax.random.split(carry.key, 3)
@@ -215,8 +215,13 @@ def make_iteration(
         replay = replay_lib.add(
             carry.replay, carry.env.obs, actions, learning_reward(cfg, carry.env, env), env.terminated, done
         )
+        # The update is computed every iteration and kept from learning_starts on.  A
+        # lax.cond around it would pass the replay through a conditional, which XLA
+        # copies (about 4 ms of every 27 ms iteration on one CPU device).
         learning = carry.iteration >= cfg.learning_starts
-        train, learn_metrics = jax.lax.cond(learning, learn, skip, carry.train, replay, k_learn)
+        learned, learn_metrics = learn(carry.train, replay, k_learn)
+        train = jax.tree.map(lambda new, old: jnp.where(learning, new, old), learned, carry.train)
+        learn_metrics = jax.tree.map(lambda m: jnp.where(learning, m, 0.0), learn_metrics)
         f = jnp.float32
         metrics = {
             "episodes": jnp.sum(done).astype(f),
