@@ -20,17 +20,14 @@ import os
 import sys
 
 import jax
-import jax.numpy as jnp
-import mujoco
-import numpy as np
-from mujoco import rollout
 
 sys.path.insert(0, os.path.dirname(__file__))
 from _common import best_of, command_line, machine_line  # noqa: E402
+from physics import measure_c, measure_mjx  # noqa: E402
 
 from sourceseek_jax.config import EnvConfig  # noqa: E402
 from sourceseek_jax.env import SourceSeekEnv  # noqa: E402
-from sourceseek_jax.physics import mjx  # noqa: E402
+from sourceseek_jax.hostdevices import cpu_cores  # noqa: E402
 from sourceseek_jax.wrappers import AutoResetVecEnv  # noqa: E402
 
 
@@ -55,46 +52,16 @@ def measure_env(cfg: EnvConfig, steps: int) -> float:
     return n * steps / best_of(call)
 
 
-def measure_mjx(cfg: EnvConfig, steps: int, hover_n: float) -> float:
-    quad = SourceSeekEnv(cfg).quadrotor
-    n = cfg.num_envs
-    data = jax.vmap(quad.init_data)(jnp.tile(jnp.array([0.0, 0.0, 2.0]), (n, 1)))
-    ctrl = jnp.full((n, 4), hover_n)
-
-    @jax.jit
-    def run(data):
-        def body(d, _):
-            return jax.vmap(mjx.step, in_axes=(None, 0))(quad.mjx_model, d.replace(ctrl=ctrl)), None
-
-        return jax.lax.scan(body, data, None, length=steps * cfg.substeps)[0]
-
-    return n * steps * cfg.substeps / best_of(lambda: run(data))
-
-
-def measure_c_rollout(cfg: EnvConfig, steps: int, hover_n: float, threads: int) -> float:
-    model = SourceSeekEnv(cfg).quadrotor.mj_model
-    n, nstep = cfg.num_envs, steps * cfg.substeps
-    datas = [mujoco.MjData(model) for _ in range(threads)]
-    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    state0 = np.zeros(mujoco.mj_stateSize(model, spec))
-    mujoco.mj_getState(model, datas[0], state0, spec)
-    initial = np.tile(state0, (n, 1))
-    control = np.full((n, nstep, model.nu), hover_n)
-    with rollout.Rollout(nthread=threads) as runner:
-        return n * nstep / best_of(lambda: runner.rollout(model, datas, initial, control), repeats=3)
-
-
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--num-envs", type=int, default=512)
     parser.add_argument("--steps", type=int, default=50, help="control steps per timed call")
     args = parser.parse_args(argv)
     cfg = EnvConfig(num_envs=args.num_envs)
-    threads = os.cpu_count() or 1
-    hover_n = 9.81 * 1.0 / 4
+    threads = cpu_cores()
     env_sps = measure_env(cfg, args.steps)
-    mjx_pps = measure_mjx(cfg, args.steps, hover_n)
-    c_pps = measure_c_rollout(cfg, args.steps, hover_n, threads)
+    mjx_pps = measure_mjx(cfg.num_envs, args.steps * cfg.substeps, devices=1)
+    c_pps = measure_c(cfg.num_envs, args.steps * cfg.substeps, threads)
     result = {
         "benchmark": "env_throughput",
         "num_envs": cfg.num_envs,
