@@ -169,9 +169,8 @@ def main(argv=None):
     print(
         f"replay: {per_transition:.1f} bytes per transition = {ratio:.3f} x (one observation + action, reward, flags)"
     )
-    best = max(sps(n0, 1), sps(n0, many))
     for what, value, target in (
-        (f"#3 target >= 20,000 env steps/s at {n0} worlds", best, 20000),
+        (f"#3 target >= 20,000 env steps/s at {n0} worlds, one XLA device", sps(n0, 1), 20000),
         (f"#5 target >= 50,000 env steps/s at {n0} worlds, {many} devices", sps(n0, many), 50000),
     ):
         print(f"{what}: {'meets' if value >= target else 'MISSES'} ({value:,})")
