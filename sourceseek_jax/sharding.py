@@ -68,19 +68,9 @@ def carry_shardings(carry, mesh: Mesh, seed_axis: bool = False):
     lead = (None,) if seed_axis else ()
     replicated = NamedSharding(mesh, P())
     worlds0 = NamedSharding(mesh, P(*lead, WORLDS))
-    worlds1 = NamedSharding(mesh, P(*lead, None, WORLDS))
-    r = carry.replay
     return carry.replace(
         train=jax.tree.map(lambda _: replicated, carry.train),
-        replay=r.replace(
-            obs=worlds1,
-            action=worlds1,
-            reward=worlds1,
-            terminated=worlds1,
-            last=worlds1,
-            insert=replicated,
-            size=replicated,
-        ),
+        replay=jax.tree.map(lambda spec: NamedSharding(mesh, P(*lead, *spec)), replay_specs(carry.replay)),
         env=jax.tree.map(lambda _: worlds0, carry.env),
         key=replicated,
         iteration=replicated,
