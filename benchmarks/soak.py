@@ -10,7 +10,11 @@ steps/s.  Checks, measured in this run:
 * RSS after the warm-up (the first ``--warmup-minutes``) stays within 5% of
   its value at the end of the warm-up;
 * no non-finite world resets, losses or parameters;
-* throughput steady: the slowest epoch after warm-up at least 0.8x the median.
+* throughput steady: after warm-up, the slowest one-minute window at least
+  0.8x the median window.  Windows, not single epochs: an epoch is about a
+  second here, and on a shared machine one second is often taken by another
+  process; a leak or a slowdown that grows with time shows in the windows.
+  The per-epoch minimum is printed too.
 """
 
 from __future__ import annotations
@@ -51,6 +55,15 @@ def rss_mib() -> float:
     raise RuntimeError("no VmRSS in /proc/self/status")
 
 
+def minute_windows(points, steps_per_epoch: int) -> np.ndarray:
+    """Env steps/s over each whole minute of ``points`` (epochs binned by start minute)."""
+    bins: dict[int, list[float]] = {}
+    for p in points:
+        bins.setdefault(int(p["minute"]), []).append(p["dt"])
+    whole = sorted(bins)[:-1] or sorted(bins)  # the last minute is cut short by the end of the run
+    return np.array([steps_per_epoch * len(bins[m]) / sum(bins[m]) for m in whole])
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--minutes", type=float, default=30.0)
@@ -87,6 +100,7 @@ def main(argv=None):
             "epoch": n,
             "rss_mib": round(rss_mib(), 1),
             "sps": steps_per_epoch / dt,
+            "dt": dt,
         }
         curve.append(point)
         if elapsed - last_print >= 60 or n == 1:
@@ -96,7 +110,9 @@ def main(argv=None):
     rss0 = after[0]["rss_mib"]
     rss_drift = max(abs(p["rss_mib"] - rss0) for p in after) / rss0
     sps = np.array([p["sps"] for p in after])
-    steady = float(sps.min() / np.median(sps))
+    windows = minute_windows(after, steps_per_epoch)
+    steady = float(windows.min() / np.median(windows))
+    trend = float(np.median(windows[-5:]) / np.median(windows[:5]))
     result = {
         "benchmark": "soak",
         "num_envs": args.num_envs,
@@ -110,7 +126,11 @@ def main(argv=None):
         "nonfinite_resets": nonfinite,
         "loss_and_params_finite": learner_ok,
         "median_env_steps_per_s": round(float(np.median(sps))),
-        "min_over_median_env_steps_per_s": round(steady, 3),
+        "epoch_min_over_median": round(float(sps.min() / np.median(sps)), 3),
+        "minute_windows": len(windows),
+        "window_median_env_steps_per_s": round(float(np.median(windows))),
+        "window_min_over_median": round(steady, 3),
+        "last5_over_first5_windows": round(trend, 3),
     }
     print(json.dumps(result))
     checks = (
@@ -120,7 +140,11 @@ def main(argv=None):
             nonfinite == 0 and learner_ok,
             f"{nonfinite:.0f} resets, learner finite: {learner_ok}",
         ),
-        (f"throughput steady (min >= {STEADY}x median)", steady >= STEADY, f"{steady:.2f}x"),
+        (
+            f"throughput steady (slowest minute >= {STEADY}x median minute)",
+            steady >= STEADY,
+            f"{steady:.2f}x; last 5 / first 5 minutes {trend:.2f}x",
+        ),
     )
     for what, ok, value in checks:
         print(f"{what}: {'meets' if ok else 'MISSES'} ({value})")
