@@ -11,6 +11,9 @@ checkpoint to a temporary directory and renames it when complete, so a run
 killed mid-save leaves no half-written step behind; a step whose files were
 damaged afterwards fails to read or to match its digest, and ``restore``
 falls back to the newest older step that is intact, with a warning.
+
+A checkpoint holds whole arrays, not per-device shards, so it restores on any
+device or process count (``Trainer.place`` lays it out again).
 """
 
 from __future__ import annotations
@@ -23,6 +26,8 @@ from pathlib import Path
 import jax
 import numpy as np
 import orbax.checkpoint as ocp
+
+from sourceseek_jax.distributed import to_host
 
 # Orbax logs every save and restore at INFO through absl.
 logging.getLogger("absl").setLevel(logging.WARNING)
@@ -85,8 +90,12 @@ class Checkpointer:
         self.manager = ocp.CheckpointManager(self.directory, options=options)
 
     def save(self, epoch: int, carry) -> None:
-        """Writes the carry after ``epoch`` completed epochs (blocking, atomic)."""
-        leaves = jax.device_get(_storable_leaves(carry))
+        """Writes the carry after ``epoch`` completed epochs (blocking, atomic).
+
+        With several processes, every process calls this: each gathers the
+        whole carry, and orbax writes it from process 0.
+        """
+        leaves = {name: to_host(x) for name, x in _storable_leaves(carry).items()}
         args = ocp.args.Composite(
             state=ocp.args.StandardSave(leaves),
             digest=ocp.args.JsonSave({"epoch": epoch, "sha256": digest(leaves)}),

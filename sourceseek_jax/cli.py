@@ -96,8 +96,15 @@ def build_parser(defaults: Config) -> _Parser:
         type=int,
         default=None,
         metavar="N",
-        help="devices the worlds are sharded over (default: all; on CPU one per core)",
+        help="devices the worlds are sharded over (default: all; on CPU one per core); "
+        "with --num-processes, host devices per process",
     )
+    multi = parser.add_argument_group("several processes (jax.distributed; flags win over the JAX_* variables)")
+    multi.add_argument(
+        "--coordinator", default=None, metavar="HOST:PORT", help="process 0's address (or JAX_COORDINATOR_ADDRESS)"
+    )
+    multi.add_argument("--num-processes", default=None, metavar="P", help="processes in the run (or JAX_NUM_PROCESSES)")
+    multi.add_argument("--process-id", default=None, metavar="I", help="this process, 0 to P-1 (or JAX_PROCESS_ID)")
     for section, cls, title in CONFIG_SECTIONS:
         add_config_flags(parser.add_argument_group(title), cls, getattr(defaults, section), section)
     return parser
@@ -230,24 +237,30 @@ def _check_writable(directory: Path, flag: str) -> None:
         raise UsageError(f"{flag} {directory}: cannot write there ({err.strerror})") from None
 
 
-def prepare_run_dir(config: Config, args: argparse.Namespace) -> Path:
+def run_dir_of(args: argparse.Namespace, stamp: float | None = None) -> Path:
+    """The run directory the arguments name; ``stamp`` (default: now) dates an unnamed run."""
+    if args.resume:
+        return Path(args.resume)
+    name = args.run_name or f"{args.preset}-{time.strftime('%Y%m%d-%H%M%S', time.localtime(stamp))}"
+    if "/" in name or name in ("", ".", ".."):
+        raise UsageError(f"--run-name must be a plain directory name, got {name!r}")
+    return Path(args.runs_dir) / name
+
+
+def prepare_run_dir(config: Config, args: argparse.Namespace, stamp: float | None = None) -> Path:
     """Creates (or checks, on resume) the run directory; nothing is written on error.
 
     A directory that cannot be written, or a disk without room for the
     checkpoints the run keeps, is reported here, before training starts.
     """
+    run_dir = run_dir_of(args, stamp)
     if args.resume:
-        run_dir = Path(args.resume)
         if not run_dir.is_dir():
             raise UsageError(f"--resume {run_dir}: no such run directory")
         _check_writable(run_dir, "--resume")
         check_free_space(config, run_dir, "--resume")
         return run_dir
-    name = args.run_name or f"{args.preset}-{time.strftime('%Y%m%d-%H%M%S')}"
-    if "/" in name or name in ("", ".", ".."):
-        raise UsageError(f"--run-name must be a plain directory name, got {name!r}")
-    root = Path(args.runs_dir)
-    run_dir = root / name
+    root = run_dir.parent
     if run_dir.exists() and not args.overwrite:
         raise UsageError(f"run directory {run_dir} exists; pass --overwrite to replace it or --resume {run_dir}")
     try:
@@ -295,16 +308,38 @@ def _check_scene(config: Config) -> None:
 
 
 def device_mesh(config: Config, devices: int | None):
-    """The device mesh of the run; a ``UsageError`` for a count that does not fit."""
+    """The device mesh of the run; a ``UsageError`` for a count that does not fit.
+
+    With several processes the mesh spans every device of every process, and
+    ``devices`` is the count each process has (set by ``hostdevices`` on CPU).
+    """
+    import jax
+
     from sourceseek_jax import sharding
 
     try:
-        if devices is None:
+        several = jax.process_count() > 1
+        if several and devices is not None and devices != jax.local_device_count():
+            raise UsageError(
+                f"--devices: with several processes, the devices of each process; "
+                f"this one has {jax.local_device_count()}, got {devices}"
+            )
+        if devices is None or several:
             return sharding.auto_mesh(config.env.num_envs, config.train.batch_size)
         mesh = sharding.make_mesh(devices)
         sharding.check_divisible(mesh, config.env.num_envs, config.train.batch_size)
         return mesh
     except sharding.ShardingError as err:
+        raise UsageError(str(err)) from None
+
+
+def process_group_of(args: argparse.Namespace):
+    """The ``distributed.ProcessGroup`` the flags and ``JAX_*`` variables describe."""
+    from sourceseek_jax import distributed
+
+    try:
+        return distributed.process_group(args.coordinator, args.num_processes, args.process_id)
+    except distributed.DistributedError as err:
         raise UsageError(str(err)) from None
 
 
@@ -317,12 +352,50 @@ def main(argv: list[str] | None = None) -> int:
             if given:
                 raise UsageError(f"--resume takes the run's own config; drop {', '.join(map(_flag, given))}")
             config = load_run_config(Path(args.resume))
+        group = process_group_of(args)
+    except UsageError as err:
+        print(f"train.py: error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    if group.multi:
+        return _main_multi(config, args, group)
+    try:
         _check_scene(config)
         mesh = device_mesh(config, args.devices)
         run_dir = prepare_run_dir(config, args)
     except UsageError as err:
         print(f"train.py: error: {err}", file=sys.stderr)
         return EXIT_USAGE
+    return _train(config, args, run_dir, mesh)
+
+
+def _main_multi(config: Config, args: argparse.Namespace, group) -> int:
+    """One process of several: joins them, checks its input, and trains only if every process accepts its own."""
+    from sourceseek_jax import distributed
+
+    print(f"process {group.process_id} of {group.num_processes}: waiting for all at {group.coordinator}", flush=True)
+    distributed.initialize(group)
+    stamp = distributed.broadcast_int(int(time.time()))  # one run name on every process
+    error = None
+    try:
+        _check_scene(config)
+        mesh = device_mesh(config, args.devices)
+        if distributed.is_primary():
+            run_dir = prepare_run_dir(config, args, stamp)  # the run directory is shared: process 0 makes it
+        else:
+            run_dir = run_dir_of(args, stamp)
+    except UsageError as err:
+        error = err
+        print(f"train.py: error: {err}", file=sys.stderr)
+    refused = distributed.agree(error is None)
+    if refused:
+        if error is None:
+            others = ", ".join(map(str, refused))
+            print(f"train.py: error: process {others} refused its input (see its error)", file=sys.stderr)
+        return EXIT_USAGE
+    return _train(config, args, run_dir, mesh)
+
+
+def _train(config: Config, args: argparse.Namespace, run_dir: Path, mesh) -> int:
     from sourceseek_jax.training import run_training  # heavy imports after the input is checked
 
     with _Interrupt() as interrupt:

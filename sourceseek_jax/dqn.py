@@ -259,7 +259,7 @@ class Trainer:
 
     def place(self, carry):
         """``carry`` (a restored checkpoint, say) moved onto this trainer's devices."""
-        return carry if self.mesh is None else jax.device_put(carry, self.shardings(carry))
+        return carry if self.mesh is None else sharding_lib.put(carry, self.shardings(carry))
 
     def init_placed(self, key: jax.Array):
         """``init(key)`` compiled and laid out over the mesh."""

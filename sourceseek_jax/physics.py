@@ -99,7 +99,7 @@ def check_scene(scene_path: str | os.PathLike, physics_dt_s: float) -> mujoco.Mj
         raise SceneError(f"scene file {scene_path}: {str(err).removeprefix('scene: ')}") from None
     try:
         with contextlib.redirect_stdout(io.StringIO()):
-            mjx.put_model(model)
+            mjx.put_model(model, device=jax.local_devices()[0])
     except Exception as err:  # NotImplementedError for unsupported geoms and collision pairs
         first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise SceneError(f"scene file {scene_path}: MJX cannot run this model ({first})") from None
@@ -179,9 +179,12 @@ class Quadrotor:
     def __init__(self, config: EnvConfig):
         self.config = config
         self.mj_model = load_model(config.scene_path, config.physics_dt_s)
-        self.mjx_model = mjx.put_model(self.mj_model)
+        # MJX places on jax.devices()[0] by default, which with several
+        # processes belongs to process 0; each process keeps its own copy.
+        device = jax.local_devices()[0]
+        self.mjx_model = mjx.put_model(self.mj_model, device=device)
         self.params = controller_params(self.mj_model)
-        self._template = mjx.make_data(self.mjx_model)
+        self._template = mjx.make_data(self.mjx_model, device=device)
 
     def init_data(self, position: jax.Array) -> mjx.Data:
         """Physics state at rest, level, at ``position`` (metres)."""

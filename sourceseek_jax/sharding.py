@@ -17,6 +17,7 @@ from __future__ import annotations
 import functools
 
 import jax
+import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
@@ -39,8 +40,16 @@ def make_mesh(num_devices: int | None = None) -> Mesh:
 
 
 def auto_mesh(num_envs: int, batch_size: int) -> Mesh:
-    """The most devices, up to all of them, that the worlds and the batch split over evenly."""
+    """The most devices, up to all of them, that the worlds and the batch split over evenly.
+
+    With several processes, always all of them (each process must own a share
+    of the worlds); ``check_divisible`` says when they do not split.
+    """
     n = len(jax.devices())
+    if jax.process_count() > 1:
+        mesh = make_mesh(n)
+        check_divisible(mesh, num_envs, batch_size)
+        return mesh
     while n > 1 and (num_envs % n or replay_lib.num_strata(batch_size, num_envs) % n):
         n -= 1
     return make_mesh(n)
@@ -75,6 +84,24 @@ def carry_shardings(carry, mesh: Mesh, seed_axis: bool = False):
         key=replicated,
         iteration=replicated,
     )
+
+
+def put(tree, shardings):
+    """``tree`` (host or single-device arrays, a restored checkpoint say) laid out as ``shardings``.
+
+    Each process builds only its own devices' shards from its copy of the
+    whole value, so this also works where the mesh spans several processes
+    (which ``jax.device_put`` refuses for committed arrays).  Typed PRNG keys
+    are laid out as their key data and wrapped again.
+    """
+
+    def one(x, s):
+        if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
+            return jax.random.wrap_key_data(one(jax.random.key_data(x), s), impl=jax.random.key_impl(x))
+        host = np.asarray(x)
+        return jax.make_array_from_callback(host.shape, s, lambda index: host[index])
+
+    return jax.tree.map(one, tree, shardings)
 
 
 def carry_shardings_of_replay(state: replay_lib.ReplayState, mesh: Mesh) -> replay_lib.ReplayState:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -11,6 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from sourceseek_jax import distributed
 from sourceseek_jax import replay as replay_lib
 from sourceseek_jax.checkpoint import Checkpointer, CheckpointError
 from sourceseek_jax.config import Config
@@ -77,16 +79,28 @@ def read_metrics(path: Path, upto_epoch: int | None = None) -> list[dict]:
 
 
 def run_training(config: Config, run_dir: Path, resume: bool, progress: bool, interrupt, mesh=None) -> int:
-    """Trains ``config`` in ``run_dir``, its worlds sharded over ``mesh``; returns the exit code."""
+    """Trains ``config`` in ``run_dir``, its worlds sharded over ``mesh``; returns the exit code.
+
+    With several processes (``distributed``) every process runs this; only
+    process 0 prints progress and writes metrics and plots, and a Ctrl-C on
+    any process stops all of them after the same epoch.
+    """
     from tqdm import tqdm
 
     from sourceseek_jax.plots import plot_training
 
     cfg = config.train
-    print(f"run directory: {run_dir}")
+    primary = distributed.is_primary()
+    say = print if primary else (lambda *a, **k: None)
+    say(f"run directory: {run_dir}")
     trainer = make_train(config, mesh)
     if mesh is not None:
-        print(f"devices: {mesh.size} x {mesh.devices.flat[0].platform}, {config.env.num_envs // mesh.size} worlds each")
+        processes = distributed.process_count()
+        where = f" in {processes} processes" if processes > 1 else ""
+        say(
+            f"devices: {mesh.size} x {mesh.devices.flat[0].platform}{where}, "
+            f"{config.env.num_envs // mesh.size} worlds each"
+        )
     checkpointer = Checkpointer(run_dir, keep=cfg.keep_checkpoints)
     key = trainer.root_key()
     if resume:
@@ -96,28 +110,31 @@ def run_training(config: Config, run_dir: Path, resume: bool, progress: bool, in
         except CheckpointError as err:
             print(f"train.py: error: {err}", file=sys.stderr)
             return 2
-        print(f"resumed from epoch {start_epoch} of {cfg.epochs}")
+        say(f"resumed from epoch {start_epoch} of {cfg.epochs}")
     else:
         start_epoch, carry = 0, trainer.init_placed(key)
-    rows = read_metrics(run_dir / "metrics.jsonl", upto_epoch=start_epoch)
-    (run_dir / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    log_path = run_dir / "metrics.jsonl"
+    if primary:
+        rows = read_metrics(log_path, upto_epoch=start_epoch)
+        log_path.write_text("".join(json.dumps(r) + "\n" for r in rows))
 
     replay0 = carry.replay if cfg.num_seeds == 1 else jax.tree.map(lambda x: x[0], carry.replay)
     obs_bytes = config.env.obs_size * 4
     per_transition = replay_lib.bytes_per_transition(replay0)
-    print(
+    say(
         f"replay: {cfg.replay_capacity} transitions, {per_transition:.1f} bytes each "
         f"({per_transition / (obs_bytes + 1 + 4 + 2):.3f} x one observation + action, reward, flags)"
     )
     started = time.perf_counter()
     epoch_fn = trainer.compile_epoch(carry)
-    print(f"compiled one epoch in {time.perf_counter() - started:.1f} s")
+    say(f"compiled one epoch in {time.perf_counter() - started:.1f} s")
 
-    bar = tqdm(total=cfg.epochs, initial=start_epoch, disable=not progress, unit="epoch", dynamic_ncols=True)
+    show = progress and primary
+    bar = tqdm(total=cfg.epochs, initial=start_epoch, disable=not show, unit="epoch", dynamic_ncols=True)
     epoch = start_epoch
     diverged, last_good = False, None
     try:
-        with (run_dir / "metrics.jsonl").open("a") as log:
+        with log_path.open("a") if primary else open(os.devnull, "a") as log:  # noqa: SIM115
             while epoch < cfg.epochs:
                 t0 = time.perf_counter()
                 carry, metrics = epoch_fn(carry)
@@ -137,14 +154,17 @@ def run_training(config: Config, run_dir: Path, resume: bool, progress: bool, in
                     loss=_short(record["loss"]),
                     eps=f"{record['epsilon']:.2f}",
                 )
-                if epoch % cfg.checkpoint_every_epochs == 0 or epoch == cfg.epochs or interrupt.requested:
+                stop = distributed.any_process(interrupt.requested)
+                if epoch % cfg.checkpoint_every_epochs == 0 or epoch == cfg.epochs or stop:
                     checkpointer.save(epoch, carry)
-                if interrupt.requested:
+                if stop:
                     break
     finally:
         bar.close()
         checkpointer.close()
-    plot_training(read_metrics(run_dir / "metrics.jsonl"), run_dir)
+    if not primary:
+        return EXIT_NONFINITE if diverged else 0
+    plot_training(read_metrics(log_path), run_dir)
     if diverged:
         kept = f"the last good checkpoint, epoch {last_good}, is kept" if last_good is not None else "none was saved"
         print(

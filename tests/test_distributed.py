@@ -1,0 +1,120 @@
+"""Several processes, one run: the process group's input, and a 2-process run on loopback."""
+
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+from sourceseek_jax import cli, distributed, sharding
+from sourceseek_jax.checkpoint import Checkpointer
+from sourceseek_jax.dqn import make_train
+from sourceseek_jax.training import read_metrics
+
+ROOT = Path(__file__).resolve().parent.parent
+NO_ENV: dict = {}
+
+
+# The process group ------------------------------------------------------------------
+def test_no_flags_and_no_environment_is_a_plain_run():
+    assert distributed.process_group(None, None, None, NO_ENV) == distributed.ProcessGroup()
+    assert not distributed.process_group(None, "1", None, NO_ENV).multi
+
+
+def test_flags_give_the_group_and_win_over_the_environment():
+    env = {"JAX_COORDINATOR_ADDRESS": "10.0.0.1:1234", "JAX_NUM_PROCESSES": "4", "JAX_PROCESS_ID": "3"}
+    assert distributed.process_group(None, None, None, env) == distributed.ProcessGroup("10.0.0.1:1234", 4, 3)
+    assert distributed.process_group("node0:99", "2", "1", env) == distributed.ProcessGroup("node0:99", 2, 1)
+
+
+@pytest.mark.parametrize(
+    ("coordinator", "n", "i", "flag", "allowed"),
+    [
+        ("h:1", "0", "0", "--num-processes", "at least 1"),
+        ("h:1", "two", "0", "--num-processes", "integer"),
+        ("h:1", "2", "2", "--process-id", "0 to 1"),
+        ("h:1", "2", "-1", "--process-id", "0 to 1"),
+        ("h:1", "2", None, "--process-id", "0 to 1"),
+        (None, "2", "0", "--coordinator", "HOST:PORT"),
+        ("localhost", "2", "0", "--coordinator", "HOST:PORT"),
+        ("h:0", "2", "0", "--coordinator", "PORT 1 to 65535"),
+        ("h:70000", "2", "0", "--coordinator", "PORT 1 to 65535"),
+        ("h:1", None, "1", "--num-processes", "required"),
+        (None, "1", "1", "--process-id", "must be 0"),
+    ],
+)
+def test_a_bad_group_names_the_flag_and_what_is_allowed(coordinator, n, i, flag, allowed):
+    with pytest.raises(distributed.DistributedError) as err:
+        distributed.process_group(coordinator, n, i, NO_ENV)
+    message = str(err.value)
+    assert message.startswith(flag) and allowed in message and "\n" not in message
+
+
+def test_the_cli_refuses_a_bad_group_with_exit_2_and_no_run_dir(tmp_path, capsys):
+    argv = ["--runs-dir", str(tmp_path / "runs"), "--num-processes", "2", "--process-id", "5", "--coordinator", "h:1"]
+    assert cli.main(argv) == cli.EXIT_USAGE
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("train.py: error: --process-id") and "\n" not in err
+    assert not (tmp_path / "runs").exists()
+
+
+# Two processes on loopback ----------------------------------------------------------
+SMALL = [
+    "--num-envs", "16", "--num-trees", "10", "--iterations-per-epoch", "12", "--learning-starts", "4",
+    "--replay-capacity", "256", "--batch-size", "16", "--hidden", "32,16", "--conv-features", "8,8,8",
+    "--epochs", "2", "--checkpoint-every-epochs", "1", "--no-progress",
+]  # fmt: skip
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.skipif(len(jax.devices()) < 2, reason="the single-process reference needs two XLA devices")
+def test_two_processes_on_loopback_train_and_their_checkpoint_restores_in_one_process(tmp_path):
+    coordinator = f"127.0.0.1:{_free_port()}"
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}  # one host device per process, from --devices
+    args = SMALL + ["--runs-dir", str(tmp_path), "--run-name", "mp", "--devices", "1", "--coordinator", coordinator]
+    pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE}
+    procs = [
+        subprocess.Popen(
+            [sys.executable, str(ROOT / "train.py"), *args, "--num-processes", "2", "--process-id", str(i)],
+            env=env,
+            cwd=ROOT,
+            text=True,
+            **pipes,
+        )
+        for i in range(2)
+    ]
+    outs = [p.communicate(timeout=600) for p in procs]
+    for p, (_, err) in zip(procs, outs, strict=True):
+        assert p.returncode == 0, err[-3000:]
+    assert "devices: 2 x cpu in 2 processes, 8 worlds each" in outs[0][0]
+    assert outs[1][0].strip().startswith("process 1 of 2")  # process 1 prints only that it joined
+    run_dir = tmp_path / "mp"
+    assert [r["epoch"] for r in read_metrics(run_dir / "metrics.jsonl")] == [1, 2]  # written once, by process 0
+
+    # The same run in this one process, its worlds on two devices: the same program.
+    config = cli.load_run_config(run_dir)
+    trainer = make_train(config, sharding.make_mesh(2))
+    carry = trainer.init_placed(trainer.root_key())
+    epoch = trainer.compile_epoch(carry)
+    for _ in range(2):
+        carry, _ = epoch(carry)
+    step, restored = Checkpointer(run_dir).restore(trainer.init, trainer.root_key())
+    assert step == 2
+    np.testing.assert_array_equal(np.asarray(restored.replay.action), np.asarray(carry.replay.action))
+    np.testing.assert_array_equal(np.asarray(restored.replay.last), np.asarray(carry.replay.last))
+    np.testing.assert_allclose(np.asarray(restored.env.obs), np.asarray(carry.env.obs), rtol=1e-5, atol=1e-5)
+    for a, b in zip(jax.tree.leaves(restored.train.params), jax.tree.leaves(carry.train.params), strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+    # And it goes on training here.
+    after, metrics = epoch(trainer.place(restored))
+    assert int(after.iteration) == 3 * config.train.iterations_per_epoch
+    assert np.isfinite(float(metrics["loss"]))
