@@ -134,7 +134,7 @@ def run_training(config: Config, run_dir: Path, resume: bool, progress: bool, in
     epoch = start_epoch
     diverged, last_good = False, None
     try:
-        with log_path.open("a") if primary else open(os.devnull, "a") as log:  # noqa: SIM115
+        with log_path.open("a") if primary else open(os.devnull, "a") as log:  # process 0 alone logs
             while epoch < cfg.epochs:
                 t0 = time.perf_counter()
                 carry, metrics = epoch_fn(carry)
