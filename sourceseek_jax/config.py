@@ -18,6 +18,9 @@ DEFAULT_SCENE = SCENES_DIR / "quadrotor.xml"
 #: Seven discrete actions of the seed report: +x, +y, +z, -x, -y, -z, hover.
 NUM_ACTIONS = 7
 
+#: How the depth ring is sensed (``EnvConfig.depth_mode``).
+DEPTH_MODES = ("minpool", "sector", "ray")
+
 
 def param(default, help: str):
     """A config field with its meaning, shown by ``--help``."""
@@ -80,7 +83,9 @@ class EnvConfig:
     depth_elevation_span_deg: float = param(60.0, "span of the elevations when E > 1, degrees")
     depth_max_range_m: float = param(10.0, "range of the depth rays, m")
     depth_mode: str = param(
-        "sector", "sector: nearest trunk in each azimuth sector (a min-pooled depth panorama); ray: thin rays"
+        "sector",
+        "minpool: least depth over each azimuth sector (a min-pooled depth panorama); "
+        "sector: nearest surface of any trunk the sector overlaps; ray: thin rays",
     )
 
     def __post_init__(self):
@@ -163,7 +168,7 @@ class EnvConfig:
             self.depth_elevation_span_deg,
         )
         _require(self.depth_max_range_m > 0, "depth_max_range_m", "> 0", self.depth_max_range_m)
-        _require(self.depth_mode in ("sector", "ray"), "depth_mode", "one of sector, ray", self.depth_mode)
+        _require(self.depth_mode in DEPTH_MODES, "depth_mode", "one of " + ", ".join(DEPTH_MODES), self.depth_mode)
         capacity = self.forest_capacity
         _require(
             self.num_trees <= capacity,

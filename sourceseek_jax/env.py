@@ -124,8 +124,11 @@ class SourceSeekEnv:
 
     # ------------------------------------------------------------------
     def _observe(self, pos, velocity, signal, signal_history, action_history, forest) -> jax.Array:
-        half_width = np.pi / self.config.depth_azimuths if self.config.depth_mode == "sector" else 0.0
-        depth = cast_rays(pos, self.ray_directions, forest, self.config.depth_max_range_m, half_width)
+        mode = self.config.depth_mode
+        half_width = np.pi / self.config.depth_azimuths if mode != "ray" else 0.0
+        depth = cast_rays(
+            pos, self.ray_directions, forest, self.config.depth_max_range_m, half_width, min_pool=mode == "minpool"
+        )
         one_hot = jax.nn.one_hot(action_history, NUM_ACTIONS).reshape(-1)  # -1 gives zeros
         return jnp.concatenate(
             [

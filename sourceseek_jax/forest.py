@@ -95,7 +95,12 @@ def ray_directions(config: EnvConfig) -> np.ndarray:
 
 
 def cast_rays(
-    origin: jax.Array, directions: jax.Array, forest: Forest, max_range_m: float, sector_half_width_rad: float = 0.0
+    origin: jax.Array,
+    directions: jax.Array,
+    forest: Forest,
+    max_range_m: float,
+    sector_half_width_rad: float = 0.0,
+    min_pool: bool = False,
 ) -> jax.Array:
     """Distance along each direction to the first trunk or the ground, capped at ``max_range_m``.
 
@@ -104,6 +109,10 @@ def cast_rays(
     half width, as a column of a min-pooled panoramic depth image: a trunk
     whose silhouette overlaps the sector reports its nearest surface
     (horizontal distance ``D - r``), so a thin trunk cannot hide between rays.
+    With ``min_pool`` as well, a sector reports the least distance of the rays
+    inside it: ``D - r`` only when the trunk's bearing lies in the sector, and
+    otherwise the longer distance of the sector edge nearest that bearing, so
+    neighbouring sectors tell where in them the trunk stands.
 
     Args:
       origin: (3,) origin, metres.
@@ -111,6 +120,8 @@ def cast_rays(
       forest: the trunks.
       max_range_m: range returned when nothing is seen.
       sector_half_width_rad: azimuth half width of each sector; 0 for rays.
+      min_pool: sectors report the least ray distance inside them (needs a
+        positive ``sector_half_width_rad``).
 
     Returns:
       (R,) distances in metres along the direction.
@@ -128,10 +139,24 @@ def cast_rays(
         cos_sil = jnp.sqrt(1.0 - sin_sil**2)
         limit = min(sector_half_width_rad, np.pi)
         cos_limit = np.cos(limit) * cos_sil - np.sin(limit) * sin_sil
-        # Beyond pi the sum wraps: a silhouette that wide covers every bearing.
-        wide = limit + jnp.arcsin(sin_sil) >= np.pi
+        # Beyond pi the sum wraps: a silhouette that wide covers every bearing,
+        # as a trunk around the origin does.
+        wide = (limit + jnp.arcsin(sin_sil) >= np.pi) | (centre_dist <= forest.radius)
         in_view = wide | (cos_angle >= cos_limit)
         s = jnp.broadcast_to(jnp.maximum(centre_dist - forest.radius, 0.0), cos_angle.shape)
+        if min_pool:
+            # phi: angle from the trunk's bearing to the nearest ray of the sector
+            # (0 when the bearing is inside), again as cos/sin by the sum formula.
+            cross = u[:, 0:1] * to_trunk[None, :, 1] - u[:, 1:2] * to_trunk[None, :, 0]
+            sin_off = jnp.abs(cross)  # sin |bearing - sector centre|
+            cos_hw, sin_hw = np.cos(limit), np.sin(limit)
+            outside = cos_angle < cos_hw
+            cos_phi = jnp.where(outside, cos_angle * cos_hw + sin_off * sin_hw, 1.0)
+            sin_phi = jnp.where(outside, sin_off * cos_hw - cos_angle * sin_hw, 0.0)
+            d, r = centre_dist[None, :], forest.radius[None, :]
+            # The ray at phi from the bearing enters the circle at D cos(phi) - sqrt(r^2 - D^2 sin^2(phi)).
+            entry = d * cos_phi - jnp.sqrt(jnp.maximum(r**2 - (d * sin_phi) ** 2, 0.0))
+            s = jnp.where(d <= r, 0.0, jnp.maximum(entry, 0.0))
     else:
         b = u @ rel.T  # (R, T)
         c = jnp.sum(rel * rel, -1) - forest.radius**2  # (T,)

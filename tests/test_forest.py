@@ -102,3 +102,53 @@ def test_sector_depth_sees_a_thin_trunk_between_rays():
     straddle = make_forest([[np.sqrt(2.0), np.sqrt(2.0)]], 0.1)
     both = cast_rays(origin, dirs, straddle, 10.0, sector_half_width_rad=np.pi / 4)
     np.testing.assert_allclose(both, [1.9, 1.9, 10.0, 10.0], atol=1e-5)
+
+
+def test_min_pooled_sectors_hand_cases():
+    cfg = EnvConfig(depth_azimuths=4)
+    dirs = jnp.asarray(ray_directions(cfg))  # sectors centred on +x, +y, -x, -y, 45 degrees either side
+    origin = jnp.array([0.0, 0.0, 2.0])
+    # Bearing 30 degrees, inside the +x sector: its nearest surface, as in "sector" mode.
+    centre = 2.0 * np.array([np.cos(np.pi / 6), np.sin(np.pi / 6)])
+    inside = cast_rays(origin, dirs, make_forest([centre], 0.1), 10.0, np.pi / 4, min_pool=True)
+    np.testing.assert_allclose(inside, [1.9, 10.0, 10.0, 10.0], atol=1e-5)
+    # Bearing 40 degrees with r = 0.5 at D = 2: the +y sector's nearest ray (45 degrees)
+    # is 5 degrees off the bearing and enters at 2 cos 5 - sqrt(0.25 - 4 sin^2 5).
+    phi = np.deg2rad(5.0)
+    centre = 2.0 * np.array([np.cos(np.deg2rad(40.0)), np.sin(np.deg2rad(40.0))])
+    edge = 2.0 * np.cos(phi) - np.sqrt(0.25 - 4.0 * np.sin(phi) ** 2)
+    straddle = cast_rays(origin, dirs, make_forest([centre], 0.5), 10.0, np.pi / 4, min_pool=True)
+    np.testing.assert_allclose(straddle, [1.5, edge, 10.0, 10.0], atol=1e-5)
+    coarse = cast_rays(origin, dirs, make_forest([centre], 0.5), 10.0, np.pi / 4)
+    np.testing.assert_allclose(coarse, [1.5, 1.5, 10.0, 10.0], atol=1e-5)
+    # Inside a trunk every sector reads 0, in both sector modes.
+    for pool in (True, False):
+        inside_trunk = cast_rays(origin, dirs, make_forest([[0.1, 0.0]], 0.5), 10.0, np.pi / 4, min_pool=pool)
+        np.testing.assert_allclose(inside_trunk, [0.0, 0.0, 0.0, 0.0], atol=1e-6)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.floats(-6.0, 6.0),
+    st.floats(-6.0, 6.0),
+    st.floats(0.1, 1.0),
+    st.sampled_from([4, 16, 32]),
+)
+def test_min_pooled_sector_lies_between_nearest_surface_and_any_ray_inside(x, y, radius, azimuths):
+    cfg = EnvConfig(depth_azimuths=azimuths)
+    dirs = jnp.asarray(ray_directions(cfg))
+    origin = jnp.array([0.0, 0.0, 2.0])
+    forest = make_forest([[x, y]], radius)
+    half = np.pi / azimuths
+    pooled = np.asarray(cast_rays(origin, dirs, forest, 10.0, half, min_pool=True))
+    coarse = np.asarray(cast_rays(origin, dirs, forest, 10.0, half))
+    # Seen by the same sectors; never nearer than the trunk's nearest surface.
+    np.testing.assert_array_equal(pooled < 10.0, coarse < 10.0)
+    assert np.all(pooled >= coarse - 1e-4)
+    # No farther than any thin ray inside the sector (here: its centre and both edges
+    # pulled in by a hair): the sector's least depth is the least of its rays.
+    for offset in (-0.999 * half, 0.0, 0.999 * half):
+        angle = 2 * np.pi * np.arange(azimuths) / azimuths + offset
+        rays = jnp.asarray(np.stack([np.cos(angle), np.sin(angle), np.zeros_like(angle)], -1), jnp.float32)
+        thin = np.asarray(cast_rays(origin, rays, forest, 10.0))
+        assert np.all(pooled <= thin + 1e-4)
