@@ -264,6 +264,10 @@ class TrainConfig:
         0.1, "distance shaping k per metre, F = gamma Phi(s') - Phi(s), Phi = -k d; learning only"
     )
     collision_weight: float = param(1.0, "learning only: factor on the collision term of the reward")
+    clearance_shaping: float = param(
+        0.0, "clearance shaping k per metre, Phi = -k max(0, margin - clearance); learning only; 0 is off"
+    )
+    clearance_margin_m: float = param(1.0, "clearance below which the clearance shaping acts, m")
     conv_features: tuple[int, ...] = param((16, 32, 16), "channels of the depth-ring conv layers")
     hidden: tuple[int, ...] = param((512, 64), "dense widths after the concatenation")
     dueling: bool = param(False, "dueling Q head")
@@ -295,6 +299,8 @@ class TrainConfig:
         _require(self.reward_scale > 0, "reward_scale", "> 0", self.reward_scale)
         _require(self.distance_shaping >= 0, "distance_shaping", ">= 0", self.distance_shaping)
         _require(self.collision_weight >= 0, "collision_weight", ">= 0", self.collision_weight)
+        _require(self.clearance_shaping >= 0, "clearance_shaping", ">= 0", self.clearance_shaping)
+        _require(self.clearance_margin_m > 0, "clearance_margin_m", "> 0", self.clearance_margin_m)
         _require(
             len(self.conv_features) >= 1 and all(c >= 1 for c in self.conv_features),
             "conv_features",

@@ -173,9 +173,21 @@ def learning_reward(cfg: TrainConfig, before: EnvState, after: EnvState) -> jax.
     terminal states instead would make it exactly policy-invariant (Ng et al.
     1999) but pays k d for every crash, which early learning happily exploits.
     ``collision_weight`` multiplies the collision term for the learner only.
+    ``clearance_shaping`` adds a second term of the same form with Phi = -k
+    max(0, m - c), c the drone's clearance (``env.clearance``) and m
+    ``clearance_margin_m``: each step towards a trunk, the ground or a wall
+    inside the margin costs at once, each step away earns it back, so passing
+    close is free and a crash pays k m on top of its reward, spread over the
+    approach instead of arriving only with the rare terminal transition.
     The task's reward, and every reported return, is not touched.
     """
     shaping = cfg.distance_shaping * (before.distance_m - cfg.gamma * after.metrics["distance_m"])
+    if cfg.clearance_shaping > 0:
+
+        def potential(c):
+            return -cfg.clearance_shaping * jnp.clip(cfg.clearance_margin_m - c, 0.0, cfg.clearance_margin_m)
+
+        shaping = shaping + cfg.gamma * potential(after.metrics["clearance_m"]) - potential(before.clearance_m)
     extra_collision = (cfg.collision_weight - 1.0) * after.metrics["reward_collision"]
     return cfg.reward_scale * (after.reward + extra_collision) + shaping
 

@@ -45,6 +45,7 @@ METRIC_KEYS = (
     "reward_goal",
     "reward_collision",
     "distance_m",
+    "clearance_m",
     "signal",
     "success",
     "collision",
@@ -76,6 +77,21 @@ def observation_layout(config: EnvConfig) -> dict[str, slice]:
     return layout
 
 
+def clearance(pos: jax.Array, forest: Forest, config: EnvConfig) -> jax.Array:
+    """How far the drone at ``pos`` (3,) is from counting as collided, metres.
+
+    The least of: its surface to a trunk's, its surface to the ground, its
+    centre to an arena wall or the ceiling (the rules ``step`` applies).
+    Negative past one of them.
+    """
+    r = config.drone_radius_m
+    half = config.arena_size_m / 2
+    gap = jnp.linalg.norm(pos[:2] - forest.xy, axis=-1) - forest.radius - r
+    trunk = jnp.min(jnp.where(forest.active & (pos[2] - r < forest.height), gap, jnp.inf), initial=jnp.inf)
+    bounds = jnp.stack([pos[2] - r, config.ceiling_m - pos[2], half - jnp.abs(pos[0]), half - jnp.abs(pos[1])])
+    return jnp.minimum(trunk, jnp.min(bounds))
+
+
 @struct.dataclass
 class EnvState:
     """Everything one world carries between steps; task parameters live here too."""
@@ -92,6 +108,7 @@ class EnvState:
     episode_return: jax.Array  # () sum of rewards so far
     path_length_m: jax.Array  # () distance flown so far
     distance_m: jax.Array  # () drone-source distance in the state ``obs`` describes
+    clearance_m: jax.Array  # () free space around the drone there (``clearance``)
     key: jax.Array
     obs: jax.Array  # (obs_size,)
     final_obs: jax.Array  # (obs_size,) the observation the step ended in, before any auto-reset
@@ -170,6 +187,7 @@ class SourceSeekEnv:
         obs = self._observe(start, jnp.zeros(3), sensed["signal"], history, no_actions, forest)
         metrics = {k: jnp.zeros((), jnp.float32) for k in METRIC_KEYS}
         metrics["distance_m"] = sensed["distance_m"]
+        metrics["clearance_m"] = clearance(start, forest, cfg)
         metrics["signal"] = sensed["signal"]
         return EnvState(
             data=self.quadrotor.init_data(start),
@@ -184,6 +202,7 @@ class SourceSeekEnv:
             episode_return=jnp.zeros(()),
             path_length_m=jnp.zeros(()),
             distance_m=sensed["distance_m"],
+            clearance_m=metrics["clearance_m"],
             key=k_next,
             obs=obs,
             final_obs=obs,
@@ -235,6 +254,7 @@ class SourceSeekEnv:
         reached = (sensed["distance_m"] < cfg.goal_radius_m) & finite
         terms = reward_terms(sensed["distance_m"], reached, collided, cfg)
         reward = jnp.where(finite, terms["total"], 0.0)
+        free = clearance(pos, state.forest, cfg)
 
         signal_history = jnp.concatenate([state.obs[0:1], state.signal_history[:-1]])
         action_history = jnp.concatenate([action[None], state.action_history[:-1]])
@@ -252,6 +272,7 @@ class SourceSeekEnv:
             "reward_goal": terms["goal"],
             "reward_collision": terms["collision"],
             "distance_m": sensed["distance_m"],
+            "clearance_m": free,
             "signal": sensed["signal"],
             "success": (reached & ~collided).astype(jnp.float32),
             "collision": collided.astype(jnp.float32),
@@ -275,6 +296,7 @@ class SourceSeekEnv:
             episode_return=episode_return,
             path_length_m=path_length,
             distance_m=sensed["distance_m"],
+            clearance_m=free,
             key=k_next,
             obs=obs,
             final_obs=obs,

@@ -156,3 +156,32 @@ def test_learning_reward_hand_values():
     crash = SimpleNamespace(reward=jnp.float32(-100.01), metrics={"distance_m": 10.0, "reward_collision": -100.0})
     expected = 0.01 * (-100.01 + 3 * -100.0) + 0.1 * (10.0 - 0.99 * 10.0)
     assert float(learning_reward(cfg, before, crash)) == pytest.approx(expected, rel=1e-5)
+
+
+def test_clearance_shaping_hand_values():
+    from types import SimpleNamespace
+
+    from sourceseek_jax.dqn import learning_reward
+
+    cfg = TrainConfig(reward_scale=0.01, distance_shaping=0.0, gamma=0.9, clearance_shaping=2.0, clearance_margin_m=1.0)
+
+    def step(c_before, c_after):
+        before = SimpleNamespace(distance_m=jnp.float32(5.0), clearance_m=jnp.float32(c_before))
+        after = SimpleNamespace(
+            reward=jnp.float32(0.0), metrics={"distance_m": 5.0, "reward_collision": 0.0, "clearance_m": c_after}
+        )
+        return float(learning_reward(cfg, before, after))
+
+    # Outside the margin on both ends: nothing.
+    assert step(3.0, 2.0) == pytest.approx(0.0)
+    # From 1.2 m to 0.6 m: Phi goes 0 -> -2 * 0.4, F = 0.9 * -0.8 - 0.
+    assert step(1.2, 0.6) == pytest.approx(-0.72)
+    # Back out from 0.6 m to 1.5 m earns it back (less the discount on the way in).
+    assert step(0.6, 1.5) == pytest.approx(0.8)
+    # A crash (negative clearance) costs at most the whole margin: Phi = -2 * 1.
+    assert step(0.2, -0.3) == pytest.approx(0.9 * -2.0 + 2.0 * 0.8)
+    # Off by default, so clearance is not even read.
+    plain = TrainConfig(reward_scale=0.01, distance_shaping=0.0)
+    before = SimpleNamespace(distance_m=jnp.float32(5.0))
+    after = SimpleNamespace(reward=jnp.float32(0.0), metrics={"distance_m": 5.0, "reward_collision": 0.0})
+    assert float(learning_reward(plain, before, after)) == 0.0

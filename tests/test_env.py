@@ -5,9 +5,11 @@ import numpy as np
 import pytest
 
 from sourceseek_jax.config import EnvConfig
-from sourceseek_jax.env import ACTION_DIRECTIONS, HOVER, SourceSeekEnv, observation_layout
+from sourceseek_jax.env import ACTION_DIRECTIONS, HOVER, SourceSeekEnv, clearance, observation_layout
 from sourceseek_jax.physics import Quadrotor
 from sourceseek_jax.wrappers import AutoResetVecEnv
+
+from .conftest import make_forest
 
 
 @pytest.fixture(scope="module")
@@ -108,6 +110,9 @@ def test_flying_into_the_ground_is_a_collision():
             break
     assert float(state.metrics["hit_ground"]) == 1.0 and float(state.metrics["collision"]) == 1.0
     assert float(state.reward) == pytest.approx(-100.0 - 0.001 * float(state.metrics["distance_m"]))
+    # The clearance of the state the step ended in: below the drone's radius, past the ground.
+    assert float(state.clearance_m) == float(state.metrics["clearance_m"]) < 0.0
+    assert float(state.clearance_m) == pytest.approx(float(state.data.qpos[2]) - 0.25, abs=1e-5)
 
 
 def test_no_nan_over_1000_random_steps_in_64_worlds(env):
@@ -244,3 +249,21 @@ def test_circling_through_the_four_headings_holds_altitude(quad):
         return jax.lax.scan(body, data, jnp.arange(40))[1]
 
     assert np.max(np.abs(np.asarray(run()) - 2.0)) < 0.1
+
+
+def test_clearance_hand_values():
+    cfg = EnvConfig(arena_size_m=40.0, ceiling_m=8.0, drone_radius_m=0.25)
+    trunk = make_forest([[3.0, 0.0]], 0.5, height=10.0)
+    # 3 m to the centre, minus the trunk's and the drone's radius.
+    assert float(clearance(jnp.array([0.0, 0.0, 4.0]), trunk, cfg)) == pytest.approx(2.25)
+    # The ground is nearer: 1 m up, less the drone's radius.
+    assert float(clearance(jnp.array([0.0, 0.0, 1.0]), trunk, cfg)) == pytest.approx(0.75)
+    # A wall counts from the drone's centre (out_of_arena), the ceiling too.
+    assert float(clearance(jnp.array([-19.6, 0.0, 4.0]), trunk, cfg)) == pytest.approx(0.4, abs=1e-5)
+    assert float(clearance(jnp.array([0.0, 0.0, 7.9]), trunk, cfg)) == pytest.approx(0.1, abs=1e-5)
+    # Touching the trunk is negative; a trunk below the drone or an inactive one does not count.
+    assert float(clearance(jnp.array([2.5, 0.0, 4.0]), trunk, cfg)) == pytest.approx(-0.25)
+    low = make_forest([[3.0, 0.0]], 0.5, height=2.0)
+    assert float(clearance(jnp.array([2.5, 0.0, 4.0]), low, cfg)) == pytest.approx(3.75)
+    gone = trunk.replace(active=jnp.zeros(1, bool))
+    assert float(clearance(jnp.array([2.5, 0.0, 4.0]), gone, cfg)) == pytest.approx(3.75)
