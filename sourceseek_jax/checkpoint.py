@@ -118,7 +118,14 @@ class Checkpointer:
             )
             stored, meta = dict(restored["state"]), restored["digest"]
         except Exception as err:  # orbax raises many kinds; the path is what the user needs
-            raise CheckpointError(f"checkpoint {self.directory / str(epoch)} cannot be read: {err}") from None
+            where = self.directory / str(epoch)
+            if "Structure mismatch" in str(err):  # orbax lists every stored leaf after it
+                raise CheckpointError(
+                    f"checkpoint {where} holds a training state of another layout "
+                    "(another config or another version of sourceseek_jax wrote it)"
+                ) from None
+            text = str(err).splitlines()[0] if str(err) else type(err).__name__
+            raise CheckpointError(f"checkpoint {where} cannot be read: {text[:200]}") from None
         if meta.get("sha256") != digest(stored):
             raise CheckpointError(f"checkpoint {self.directory / str(epoch)} is corrupt (its digest does not match)")
         return stored

@@ -185,6 +185,7 @@ def _load_agent(run_dir: Path, seed_index: int):
 
 
 def main(argv=None) -> int:
+    from sourceseek_jax.checkpoint import CheckpointError
     from sourceseek_jax.cli import EXIT_USAGE, UsageError, _Parser, add_config_flags
 
     parser = _Parser(prog="python -m sourceseek_jax.evaluate", description=__doc__.splitlines()[0])
@@ -207,10 +208,7 @@ def main(argv=None) -> int:
         config, network, params, epoch = _load_agent(run_dir, args.seed_index)
         overrides = {k.split(".", 1)[1]: v for k, v in vars(args).items() if k.startswith("env.")}
         env_config = dataclasses.replace(config.env, **overrides)
-    except UsageError as err:
-        print(f"evaluate: error: {err}", file=sys.stderr)
-        return EXIT_USAGE
-    except ValueError as err:
+    except (UsageError, ValueError, CheckpointError) as err:
         print(f"evaluate: error: {err}", file=sys.stderr)
         return EXIT_USAGE
 

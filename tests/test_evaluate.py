@@ -131,7 +131,7 @@ def test_evaluation_keys_never_overlap_training_keys():
         assert not evaluation & {tuple(k) for k in used}
 
 
-def test_eval_json_schema(tmp_path):
+def test_eval_json_schema(tmp_path, capsys):
     from sourceseek_jax import cli, evaluate
 
     argv = [
@@ -175,3 +175,15 @@ def test_eval_json_schema(tmp_path):
             assert key in row
         assert row["success_rate"] + row["collision_rate"] + row["timeout_rate"] == pytest.approx(1.0)
     assert evaluate.main(["--run", str(tmp_path / "missing")]) == 2
+    # A checkpoint whose layout is not the run's config (another version wrote it): one line, exit 2.
+    config_path = tmp_path / "r" / "config.json"
+    config = json.loads(config_path.read_text())
+    config["train"]["hidden"] = [8, 8]
+    config_path.write_text(json.dumps(config))
+    capsys.readouterr()
+    before = (tmp_path / "r" / "eval.json").read_text()
+    assert evaluate.main(["--run", str(tmp_path / "r"), "--episodes", "20", "--no-baselines"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("evaluate: error: ") and str(tmp_path / "r" / "checkpoints") in err[-1]
+    assert all(len(line) < 400 for line in err), "orbax's leaf listing leaked into the message"
+    assert (tmp_path / "r" / "eval.json").read_text() == before
