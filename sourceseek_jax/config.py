@@ -267,7 +267,10 @@ class TrainConfig:
     clearance_shaping: float = param(
         0.0, "clearance shaping k per metre, Phi = -k max(0, margin - clearance); learning only; 0 is off"
     )
-    clearance_margin_m: float = param(1.0, "clearance below which the clearance shaping acts, m")
+    clearance_penalty: float = param(
+        0.0, "learning only: cost per step and metre of clearance short of the margin after the step; 0 is off"
+    )
+    clearance_margin_m: float = param(1.0, "clearance below which the clearance shaping and penalty act, m")
     conv_features: tuple[int, ...] = param((16, 32, 16), "channels of the depth-ring conv layers")
     hidden: tuple[int, ...] = param((512, 64), "dense widths after the concatenation")
     dueling: bool = param(False, "dueling Q head")
@@ -300,6 +303,7 @@ class TrainConfig:
         _require(self.distance_shaping >= 0, "distance_shaping", ">= 0", self.distance_shaping)
         _require(self.collision_weight >= 0, "collision_weight", ">= 0", self.collision_weight)
         _require(self.clearance_shaping >= 0, "clearance_shaping", ">= 0", self.clearance_shaping)
+        _require(self.clearance_penalty >= 0, "clearance_penalty", ">= 0", self.clearance_penalty)
         _require(self.clearance_margin_m > 0, "clearance_margin_m", "> 0", self.clearance_margin_m)
         _require(
             len(self.conv_features) >= 1 and all(c >= 1 for c in self.conv_features),

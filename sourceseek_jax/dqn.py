@@ -179,6 +179,9 @@ def learning_reward(cfg: TrainConfig, before: EnvState, after: EnvState) -> jax.
     inside the margin costs at once, each step away earns it back, so passing
     close is free and a crash pays k m on top of its reward, spread over the
     approach instead of arriving only with the rare terminal transition.
+    ``clearance_penalty`` is not a shaping: it charges every step that ends
+    closer than the margin, so it changes what is best (keep a margin) where
+    the shaping only speeds learning up.
     The task's reward, and every reported return, is not touched.
     """
     shaping = cfg.distance_shaping * (before.distance_m - cfg.gamma * after.metrics["distance_m"])
@@ -188,6 +191,9 @@ def learning_reward(cfg: TrainConfig, before: EnvState, after: EnvState) -> jax.
             return -cfg.clearance_shaping * jnp.clip(cfg.clearance_margin_m - c, 0.0, cfg.clearance_margin_m)
 
         shaping = shaping + cfg.gamma * potential(after.metrics["clearance_m"]) - potential(before.clearance_m)
+    if cfg.clearance_penalty > 0:
+        short = jnp.clip(cfg.clearance_margin_m - after.metrics["clearance_m"], 0.0, cfg.clearance_margin_m)
+        shaping = shaping - cfg.clearance_penalty * short
     extra_collision = (cfg.collision_weight - 1.0) * after.metrics["reward_collision"]
     return cfg.reward_scale * (after.reward + extra_collision) + shaping
 
