@@ -91,7 +91,7 @@ class EnvConfig:
         "(a ray against trunks grown by the drone's radius), capped at depth_max_range_m",
     )
     depth_mode: str = param(
-        "sector",
+        "minpool",
         "minpool: least depth over each azimuth sector (a min-pooled depth panorama); "
         "sector: nearest surface of any trunk the sector overlaps; ray: thin rays",
     )
@@ -274,10 +274,10 @@ class TrainConfig:
     )
     collision_weight: float = param(1.0, "learning only: factor on the collision term of the reward")
     clearance_shaping: float = param(
-        0.0, "clearance shaping k per metre, Phi = -k max(0, margin - clearance); learning only; 0 is off"
+        2.0, "clearance shaping k per metre, Phi = -k max(0, margin - clearance); learning only; 0 is off"
     )
     clearance_penalty: float = param(
-        0.0, "learning only: cost per step and metre of clearance short of the margin after the step; 0 is off"
+        0.5, "learning only: cost per step and metre of clearance short of the margin after the step; 0 is off"
     )
     clearance_margin_m: float = param(1.0, "clearance below which the clearance shaping and penalty act, m")
     conv_features: tuple[int, ...] = param((16, 32, 16), "channels of the depth-ring conv layers")
@@ -377,6 +377,8 @@ def seed_config() -> Config:
             reward_scale=1.0,
             distance_shaping=0.0,
             collision_weight=1.0,
+            clearance_shaping=0.0,
+            clearance_penalty=0.0,
             max_grad_norm=0.0,
             conv_features=(64, 128, 64),
             hidden=(512, 64),

@@ -148,7 +148,14 @@ def test_learning_reward_hand_values():
 
     from sourceseek_jax.dqn import learning_reward
 
-    cfg = TrainConfig(reward_scale=0.01, distance_shaping=0.1, gamma=0.99, collision_weight=4.0)
+    cfg = TrainConfig(
+        reward_scale=0.01,
+        distance_shaping=0.1,
+        gamma=0.99,
+        collision_weight=4.0,
+        clearance_shaping=0.0,
+        clearance_penalty=0.0,
+    )
     before = SimpleNamespace(distance_m=jnp.float32(10.0))
     flying = SimpleNamespace(reward=jnp.float32(-0.009), metrics={"distance_m": 9.0, "reward_collision": 0.0})
     expected = 0.01 * -0.009 + 0.1 * (10.0 - 0.99 * 9.0)
@@ -163,7 +170,14 @@ def test_clearance_shaping_hand_values():
 
     from sourceseek_jax.dqn import learning_reward
 
-    cfg = TrainConfig(reward_scale=0.01, distance_shaping=0.0, gamma=0.9, clearance_shaping=2.0, clearance_margin_m=1.0)
+    cfg = TrainConfig(
+        reward_scale=0.01,
+        distance_shaping=0.0,
+        gamma=0.9,
+        clearance_shaping=2.0,
+        clearance_penalty=0.0,
+        clearance_margin_m=1.0,
+    )
 
     def step(c_before, c_after):
         before = SimpleNamespace(distance_m=jnp.float32(5.0), clearance_m=jnp.float32(c_before))
@@ -180,9 +194,14 @@ def test_clearance_shaping_hand_values():
     assert step(0.6, 1.5) == pytest.approx(0.8)
     # A crash (negative clearance) costs at most the whole margin: Phi = -2 * 1.
     assert step(0.2, -0.3) == pytest.approx(0.9 * -2.0 + 2.0 * 0.8)
-    # The penalty charges the step's end alone: 0.5 * 0.4 m short, on top of the shaping.
+    # The penalty charges the step's end alone: 0.5 * 0.4 m short.
     penalised = TrainConfig(
-        reward_scale=0.01, distance_shaping=0.0, gamma=0.9, clearance_penalty=0.5, clearance_margin_m=1.0
+        reward_scale=0.01,
+        distance_shaping=0.0,
+        gamma=0.9,
+        clearance_shaping=0.0,
+        clearance_penalty=0.5,
+        clearance_margin_m=1.0,
     )
     before = SimpleNamespace(distance_m=jnp.float32(5.0), clearance_m=jnp.float32(3.0))
     after = SimpleNamespace(
@@ -191,8 +210,8 @@ def test_clearance_shaping_hand_values():
     assert float(learning_reward(penalised, before, after)) == pytest.approx(-0.2)
     after.metrics["clearance_m"] = -1.0  # at most the whole margin
     assert float(learning_reward(penalised, before, after)) == pytest.approx(-0.5)
-    # Off by default, so clearance is not even read.
-    plain = TrainConfig(reward_scale=0.01, distance_shaping=0.0)
+    # Both off (the seed preset), clearance is not even read.
+    plain = TrainConfig(reward_scale=0.01, distance_shaping=0.0, clearance_shaping=0.0, clearance_penalty=0.0)
     before = SimpleNamespace(distance_m=jnp.float32(5.0))
     after = SimpleNamespace(reward=jnp.float32(0.0), metrics={"distance_m": 5.0, "reward_collision": 0.0})
     assert float(learning_reward(plain, before, after)) == 0.0
