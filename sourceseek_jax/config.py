@@ -248,7 +248,7 @@ class TrainConfig:
 
     seed: int = param(0, "PRNG seed of the run")
     num_seeds: int = param(1, "independent seeds trained at once with vmap")
-    epochs: int = param(220, "epochs to train")
+    epochs: int = param(200, "epochs to train")
     iterations_per_epoch: int = param(100, "iterations per epoch (one scan chunk)")
     replay_capacity: int = param(524288, "transitions the replay holds")
     batch_size: int = param(512, "transitions per gradient update")
