@@ -18,9 +18,6 @@ DEFAULT_SCENE = SCENES_DIR / "quadrotor.xml"
 #: Seven discrete actions of the seed report: +x, +y, +z, -x, -y, -z, hover.
 NUM_ACTIONS = 7
 
-#: Horizontal action directions whose free corridor is observed (``EnvConfig.corridor_ranges``).
-CORRIDOR_DIRECTIONS = 4
-
 #: How the depth ring is sensed (``EnvConfig.depth_mode``).
 DEPTH_MODES = ("minpool", "sector", "ray")
 
@@ -85,11 +82,6 @@ class EnvConfig:
     depth_elevations: int = param(1, "E: elevations of the depth ring")
     depth_elevation_span_deg: float = param(60.0, "span of the elevations when E > 1, degrees")
     depth_max_range_m: float = param(10.0, "range of the depth rays, m")
-    corridor_ranges: bool = param(
-        False,
-        "also observe how far the drone can fly along +x, +y, -x, -y before it touches a trunk "
-        "(a ray against trunks grown by the drone's radius), capped at depth_max_range_m",
-    )
     depth_mode: str = param(
         "minpool",
         "minpool: least depth over each azimuth sector (a min-pooled depth panorama); "
@@ -230,8 +222,7 @@ class EnvConfig:
     def obs_size(self) -> int:
         """Length of the observation vector (layout in ``env.observation_layout``)."""
         h = self.history_length
-        corridor = CORRIDOR_DIRECTIONS if self.corridor_ranges else 0
-        return 1 + h + h * NUM_ACTIONS + 3 + 1 + self.depth_azimuths * self.depth_elevations + corridor
+        return 1 + h + h * NUM_ACTIONS + 3 + 1 + self.depth_azimuths * self.depth_elevations
 
 
 @dataclasses.dataclass(frozen=True)

@@ -14,9 +14,6 @@ slice                       size         content
 ``depth``                   A E          range to trunk or ground / max range,
                                          azimuth-major, azimuth 0 along +x;
                                          per azimuth sector (``depth_mode``)
-``corridor``                4 or 0       free flight along +x, +y, -x, -y before
-                                         touching a trunk / max range
-                                         (``corridor_ranges``)
 ==========================  ===========  =======================================
 
 Nothing in it gives away the source position.
@@ -29,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from sourceseek_jax.config import CORRIDOR_DIRECTIONS, NUM_ACTIONS, EnvConfig
+from sourceseek_jax.config import NUM_ACTIONS, EnvConfig
 from sourceseek_jax.forest import Forest, cast_rays, ray_directions, sample_forest, trunk_collision
 from sourceseek_jax.physics import Quadrotor, mjx
 from sourceseek_jax.reward import reward_terms
@@ -72,28 +69,12 @@ def observation_layout(config: EnvConfig) -> dict[str, slice]:
         "velocity": 3,
         "altitude": 1,
         "depth": config.depth_azimuths * config.depth_elevations,
-        "corridor": CORRIDOR_DIRECTIONS if config.corridor_ranges else 0,
     }
     layout, start = {}, 0
     for name, size in sizes.items():
         layout[name] = slice(start, start + size)
         start += size
     return layout
-
-
-#: +x, +y, -x, -y: the horizontal action directions, in the order the corridor slice holds them.
-_CORRIDOR_RAYS = ACTION_DIRECTIONS[[0, 1, 3, 4]]
-
-
-def corridor_ranges(pos: jax.Array, forest: Forest, config: EnvConfig) -> jax.Array:
-    """How far the drone at ``pos`` (3,) can fly along +x, +y, -x, -y before it
-    touches a trunk, metres, capped at ``depth_max_range_m``: thin rays
-    against trunks grown by the drone's radius (the swept sphere of a
-    straight flight).  0 when it touches one already.
-    """
-    grown = forest.replace(radius=forest.radius + config.drone_radius_m)
-    # Level rays never meet the ground; only trunks stop them.
-    return cast_rays(pos, jnp.asarray(_CORRIDOR_RAYS), grown, config.depth_max_range_m)
 
 
 def clearance(pos: jax.Array, forest: Forest, config: EnvConfig) -> jax.Array:
@@ -166,10 +147,16 @@ class SourceSeekEnv:
             pos, self.ray_directions, forest, self.config.depth_max_range_m, half_width, min_pool=mode == "minpool"
         )
         one_hot = jax.nn.one_hot(action_history, NUM_ACTIONS).reshape(-1)  # -1 gives zeros
-        parts = [signal[None], signal_history, one_hot, velocity, pos[2:3], depth / self.config.depth_max_range_m]
-        if self.config.corridor_ranges:
-            parts.append(corridor_ranges(pos, forest, self.config) / self.config.depth_max_range_m)
-        return jnp.concatenate(parts).astype(jnp.float32)
+        return jnp.concatenate(
+            [
+                signal[None],
+                signal_history,
+                one_hot,
+                velocity,
+                pos[2:3],
+                depth / self.config.depth_max_range_m,
+            ]
+        ).astype(jnp.float32)
 
     def _sample_positions(self, key):
         cfg = self.config

@@ -58,7 +58,6 @@ class QNetwork(nn.Module):
         signals = jnp.concatenate([obs[..., lay["signal"]], obs[..., lay["signal_history"]]], axis=-1)
         log_s = jnp.log(jnp.maximum(signals, 1e-6))
         change = 10.0 * (log_s[..., :-1] - log_s[..., 1:])
-        corridor = obs[..., lay["corridor"]]  # empty without corridor_ranges
         flat = jnp.concatenate(
             [
                 log_s,
@@ -66,8 +65,6 @@ class QNetwork(nn.Module):
                 obs[..., lay["action_history"]],
                 obs[..., lay["velocity"]] / cfg.scaling_factor_mps,
                 obs[..., lay["altitude"]] / cfg.ceiling_m,
-                corridor,
-                jnp.maximum(0.0, 1.0 - corridor * cfg.depth_max_range_m / 2.0),
             ],
             axis=-1,
         )

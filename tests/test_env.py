@@ -5,14 +5,7 @@ import numpy as np
 import pytest
 
 from sourceseek_jax.config import EnvConfig
-from sourceseek_jax.env import (
-    ACTION_DIRECTIONS,
-    HOVER,
-    SourceSeekEnv,
-    clearance,
-    corridor_ranges,
-    observation_layout,
-)
+from sourceseek_jax.env import ACTION_DIRECTIONS, HOVER, SourceSeekEnv, clearance, observation_layout
 from sourceseek_jax.physics import Quadrotor
 from sourceseek_jax.wrappers import AutoResetVecEnv
 
@@ -274,20 +267,3 @@ def test_clearance_hand_values():
     assert float(clearance(jnp.array([2.5, 0.0, 4.0]), low, cfg)) == pytest.approx(3.75)
     gone = trunk.replace(active=jnp.zeros(1, bool))
     assert float(clearance(jnp.array([2.5, 0.0, 4.0]), gone, cfg)) == pytest.approx(3.75)
-
-
-def test_corridor_ranges_hand_values_and_their_slice():
-    cfg = EnvConfig(corridor_ranges=True, drone_radius_m=0.25, depth_max_range_m=10.0)
-    forest = make_forest([[3.0, 0.4], [-2.0, 0.0], [0.0, 1.0]], 0.3, height=[20.0, 20.0, 1.0])
-    got = corridor_ranges(jnp.array([0.0, 0.0, 2.0]), forest, cfg)
-    # +x: 0.4 m off the path, within 0.3 + 0.25, so it is met at 3 - sqrt(0.55^2 - 0.4^2);
-    # +y: that trunk is below the drone; -x: head-on at 2 - 0.55; -y: free.
-    np.testing.assert_allclose(got, [3.0 - np.sqrt(0.55**2 - 0.4**2), 10.0, 1.45, 10.0], atol=1e-5)
-    # Touching a trunk already: 0 towards it.
-    assert float(corridor_ranges(jnp.array([2.5, 0.4, 2.0]), forest, cfg)[0]) == 0.0
-    env = SourceSeekEnv(cfg)
-    state = env.reset(jax.random.key(4))
-    layout = observation_layout(cfg)
-    assert layout["corridor"].stop == cfg.obs_size == EnvConfig().obs_size + 4
-    expected = corridor_ranges(state.start_pos, state.forest, cfg) / cfg.depth_max_range_m
-    np.testing.assert_allclose(state.obs[layout["corridor"]], expected, atol=1e-6)
