@@ -19,7 +19,7 @@ train: $(VENV)/.installed
 
 # Compilation dominates the suite; two workers (one per core) keep it short.
 test: $(VENV)/.installed
-	$(PY) -m pytest -q -n 2 --dist loadfile
+	$(PY) -m pytest -q -n 2 --dist loadfile --durations=15
 
 lint: $(VENV)/.installed
 	$(PY) -m ruff check sourceseek_jax tests benchmarks train.py
