@@ -29,6 +29,13 @@ class UsageError(Exception):
     """Bad input from the command line: printed as one line, exit code 2."""
 
 
+def one_line(message: object) -> str:
+    """``message`` as one printable line: characters that would break or hide
+    it (newlines, other line separators, control characters from a path or a
+    value) are written as their escapes."""
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in str(message))
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, with the nearest valid flag
         if message.startswith("unrecognized arguments"):
@@ -354,7 +361,7 @@ def main(argv: list[str] | None = None) -> int:
             config = load_run_config(Path(args.resume))
         group = process_group_of(args)
     except UsageError as err:
-        print(f"train.py: error: {err}", file=sys.stderr)
+        print(f"train.py: error: {one_line(err)}", file=sys.stderr)
         return EXIT_USAGE
     if group.multi:
         return _main_multi(config, args, group)
@@ -363,7 +370,7 @@ def main(argv: list[str] | None = None) -> int:
         mesh = device_mesh(config, args.devices)
         run_dir = prepare_run_dir(config, args)
     except UsageError as err:
-        print(f"train.py: error: {err}", file=sys.stderr)
+        print(f"train.py: error: {one_line(err)}", file=sys.stderr)
         return EXIT_USAGE
     return _train(config, args, run_dir, mesh)
 
@@ -385,7 +392,7 @@ def _main_multi(config: Config, args: argparse.Namespace, group) -> int:
             run_dir = run_dir_of(args, stamp)
     except UsageError as err:
         error = err
-        print(f"train.py: error: {err}", file=sys.stderr)
+        print(f"train.py: error: {one_line(err)}", file=sys.stderr)
     refused = distributed.agree(error is None)
     if refused:
         if error is None:

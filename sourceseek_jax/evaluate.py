@@ -186,7 +186,7 @@ def _load_agent(run_dir: Path, seed_index: int):
 
 def main(argv=None) -> int:
     from sourceseek_jax.checkpoint import CheckpointError
-    from sourceseek_jax.cli import EXIT_USAGE, UsageError, _Parser, add_config_flags
+    from sourceseek_jax.cli import EXIT_USAGE, UsageError, _Parser, add_config_flags, one_line
 
     parser = _Parser(prog="python -m sourceseek_jax.evaluate", description=__doc__.splitlines()[0])
     parser.add_argument("--run", required=True, help="run directory with checkpoints")
@@ -209,7 +209,7 @@ def main(argv=None) -> int:
         overrides = {k.split(".", 1)[1]: v for k, v in vars(args).items() if k.startswith("env.")}
         env_config = dataclasses.replace(config.env, **overrides)
     except (UsageError, ValueError, CheckpointError) as err:
-        print(f"evaluate: error: {err}", file=sys.stderr)
+        print(f"evaluate: error: {one_line(err)}", file=sys.stderr)
         return EXIT_USAGE
 
     policies = {"agent": agent_policy(network, params)}

@@ -15,6 +15,7 @@ import numpy as np
 from sourceseek_jax import distributed
 from sourceseek_jax import replay as replay_lib
 from sourceseek_jax.checkpoint import Checkpointer, CheckpointError
+from sourceseek_jax.cli import one_line
 from sourceseek_jax.config import Config
 from sourceseek_jax.dqn import Trainer, make_train
 
@@ -108,7 +109,7 @@ def run_training(config: Config, run_dir: Path, resume: bool, progress: bool, in
             start_epoch, carry = checkpointer.restore(trainer.init, key)
             carry = trainer.place(carry)
         except CheckpointError as err:
-            print(f"train.py: error: {err}", file=sys.stderr)
+            print(f"train.py: error: {one_line(err)}", file=sys.stderr)
             return 2
         say(f"resumed from epoch {start_epoch} of {cfg.epochs}")
     else:

@@ -137,6 +137,16 @@ def test_bad_scene_is_named_with_its_problem_exit_2_nothing_written(tmp_path, ca
     assert "Traceback" not in err and not runs.exists()
 
 
+@pytest.mark.parametrize("name", ["a\x1eb.xml", "two\nlines.xml", "sep\u2028.xml", "tab\t.xml"])
+def test_a_path_with_line_breaking_characters_still_gives_one_line(tmp_path, capsys, name):
+    runs = tmp_path / "runs"
+    assert cli.main(["--scene", str(tmp_path / name), "--runs-dir", str(runs)]) == cli.EXIT_USAGE
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and err.endswith("\n"), repr(err)
+    assert cli.one_line(str(tmp_path / name)) in err and "not found" in err
+    assert not runs.exists()
+
+
 # Numeric faults ----------------------------------------------------------------------
 SMALL = ["--num-envs", "16", "--num-trees", "10", "--iterations-per-epoch", "6", "--replay-capacity", "256",
          "--batch-size", "16", "--hidden", "32,16", "--conv-features", "4,4,4", "--no-progress"]  # fmt: skip
