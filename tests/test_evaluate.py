@@ -105,25 +105,25 @@ def test_evaluation_keys_never_overlap_training_keys():
     evaluation = {tuple(k) for s in range(4) for k in np.asarray(jax.random.key_data(eval_keys(s, 256)))}
     cfg = EnvConfig(num_envs=64, max_episode_steps=5)  # short episodes: many auto-resets
     vec = AutoResetVecEnv(SourceSeekEnv(cfg))
+
+    @jax.jit  # once for all seeds: only the states differ
+    def reset_candidates(states):
+        def body(states, t):
+            # A world that ends this step resets with the key its step leaves (env.step's k_next).
+            after_step = jax.vmap(lambda key: jax.random.split(key, 3)[2])(states.key)
+            states = vec.step(states, jnp.full((64,), t % 7, jnp.int32))
+            done = states.terminated | states.truncated
+            # Worlds that go on hold exactly that key, which checks the derivation.
+            agrees = jnp.all(jax.random.key_data(states.key) == jax.random.key_data(after_step), -1) | done
+            return states, (jax.random.key_data(after_step), done, agrees)
+
+        return jax.lax.scan(body, states, jnp.arange(40))[1]
+
     for seed in range(4):
         trainer = make_train(Config(env=cfg, train=TrainConfig(seed=seed, replay_capacity=64 * 8)))
         # The world keys exactly as Trainer.init draws them.
         k_env = jax.random.split(trainer.root_key(), 3)[1]
         states = vec.reset(jax.random.split(k_env, 64))
-
-        @jax.jit
-        def reset_candidates(states):
-            def body(states, t):
-                # A world that ends this step resets with the key its step leaves (env.step's k_next).
-                after_step = jax.vmap(lambda key: jax.random.split(key, 3)[2])(states.key)
-                states = vec.step(states, jnp.full((64,), t % 7, jnp.int32))
-                done = states.terminated | states.truncated
-                # Worlds that go on hold exactly that key, which checks the derivation.
-                agrees = jnp.all(jax.random.key_data(states.key) == jax.random.key_data(after_step), -1) | done
-                return states, (jax.random.key_data(after_step), done, agrees)
-
-            return jax.lax.scan(body, states, jnp.arange(40))[1]
-
         keys, done, agrees = (np.asarray(x) for x in reset_candidates(states))
         assert agrees.all()
         assert done.sum() > 64  # plenty of auto-resets were checked
