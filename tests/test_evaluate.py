@@ -131,7 +131,7 @@ def test_evaluation_keys_never_overlap_training_keys():
         assert not evaluation & {tuple(k) for k in used}
 
 
-def test_eval_json_schema(tmp_path, capsys):
+def test_eval_json_schema(tmp_path):
     from sourceseek_jax import cli, evaluate
 
     argv = [
@@ -175,15 +175,29 @@ def test_eval_json_schema(tmp_path, capsys):
             assert key in row
         assert row["success_rate"] + row["collision_rate"] + row["timeout_rate"] == pytest.approx(1.0)
     assert evaluate.main(["--run", str(tmp_path / "missing")]) == 2
-    # A checkpoint whose layout is not the run's config (another version wrote it): one line, exit 2.
-    config_path = tmp_path / "r" / "config.json"
-    config = json.loads(config_path.read_text())
-    config["train"]["hidden"] = [8, 8]
-    config_path.write_text(json.dumps(config))
-    capsys.readouterr()
-    before = (tmp_path / "r" / "eval.json").read_text()
-    assert evaluate.main(["--run", str(tmp_path / "r"), "--episodes", "20", "--no-baselines"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert err[-1].startswith("evaluate: error: ") and str(tmp_path / "r" / "checkpoints") in err[-1]
-    assert all(len(line) < 400 for line in err), "orbax's leaf listing leaked into the message"
-    assert (tmp_path / "r" / "eval.json").read_text() == before
+
+
+def test_a_checkpoint_of_another_layout_is_one_line_and_exit_2(tmp_path, capsys, monkeypatch):
+    from sourceseek_jax import evaluate
+    from sourceseek_jax.checkpoint import Checkpointer, CheckpointError
+
+    # Written with two leaves, read back as three (a state that gained a field).
+    ckpt = Checkpointer(tmp_path / "r", keep=1)
+    ckpt.save(1, {"a": jnp.zeros(3), "b": jnp.ones(2)})
+    with pytest.raises(CheckpointError) as err:
+        ckpt.restore(lambda key: {"a": jnp.zeros(3), "b": jnp.ones(2), "c": jnp.ones(4)}, jax.random.key(0))
+    ckpt.close()
+    message = str(err.value)
+    assert "another layout" in message and "\n" not in message and len(message) < 400, message
+    # evaluate turns it into one line and exit 2, writing nothing.
+    (tmp_path / "r" / "checkpoints").mkdir(exist_ok=True)
+
+    def refuse(run_dir, seed_index):
+        raise CheckpointError(message)
+
+    monkeypatch.setattr(evaluate, "_load_agent", refuse)
+    capsys.readouterr()  # the restore's own warning above
+    assert evaluate.main(["--run", str(tmp_path / "r"), "--no-baselines"]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("evaluate: error: checkpoint "), lines
+    assert not (tmp_path / "r" / "eval.json").exists()

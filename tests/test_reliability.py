@@ -261,7 +261,7 @@ def test_kill_9_at_random_moments_then_resume_matches_an_uninterrupted_run(tmp_p
     rng = random.Random(0)
     args = TINY + runs + ["--run-name", "cut"]
     kills = 0
-    while kills < 3:
+    while kills < 2:  # each kill costs a restart; two already resume from a killed resume
         proc = _train(args, env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         if not _wait_for_checkpoint_after(run_dir, _latest(run_dir), proc):
             err = proc.communicate()[1]
