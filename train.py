@@ -1,12 +1,11 @@
-"""Train the source-seeking DQN: ``python train.py --num-envs 512`` (``--help`` lists every field)."""
+"""Train the source-seeking DQN: ``python train.py --num-envs 512`` (``--help`` lists every field).
+
+The same command is installed as ``sourceseek-train``.
+"""
 
 import sys
 
-from sourceseek_jax import hostdevices
+from sourceseek_jax.commands import train
 
 if __name__ == "__main__":
-    hostdevices.configure(hostdevices.devices_from_argv(sys.argv[1:]))  # before JAX is imported
-
-    from sourceseek_jax.cli import main
-
-    sys.exit(main())
+    sys.exit(train())

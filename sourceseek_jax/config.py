@@ -12,7 +12,15 @@ import dataclasses
 import math
 from pathlib import Path
 
-SCENES_DIR = Path(__file__).resolve().parent.parent / "scenes"
+
+def _scenes_dir() -> Path:
+    """``scenes/`` of the checkout, or its copy inside an installed wheel (``sourceseek_jax/scenes``)."""
+    here = Path(__file__).resolve().parent
+    installed = here / "scenes"
+    return installed if installed.is_dir() else here.parent / "scenes"
+
+
+SCENES_DIR = _scenes_dir()
 DEFAULT_SCENE = SCENES_DIR / "quadrotor.xml"
 
 #: Seven discrete actions of the seed report: +x, +y, +z, -x, -y, -z, hover.
