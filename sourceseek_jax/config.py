@@ -102,7 +102,10 @@ class EnvConfig:
         _require(self.physics_dt_s > 0, "physics_dt_s", "> 0", self.physics_dt_s)
         ratio = self.control_period_s / self.physics_dt_s if self.physics_dt_s > 0 else 0
         _require(
-            self.control_period_s > 0 and abs(ratio - round(ratio)) < 1e-6 and round(ratio) >= 1,
+            self.control_period_s > 0
+            and math.isfinite(ratio)
+            and abs(ratio - round(ratio)) < 1e-6
+            and round(ratio) >= 1,
             "control_period_s",
             f"a positive multiple of physics_dt_s={self.physics_dt_s}",
             self.control_period_s,
