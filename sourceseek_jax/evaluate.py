@@ -138,14 +138,21 @@ def agent_policy(network, params) -> Policy:
 
 
 def evaluate_policies(env_config: EnvConfig, policies: dict[str, Policy], episodes: int, eval_seed: int) -> dict:
-    """Summaries of every policy on the same held-out worlds."""
+    """Summaries of every policy on the same held-out worlds.
+
+    One compiled rollout serves every policy: the policy is picked by an index
+    (``lax.switch``), so the world's step, most of the program, compiles once
+    rather than once per policy.
+    """
     env = SourceSeekEnv(env_config)
     keys = eval_keys(eval_seed, episodes)
-    rows = {}
-    for name, policy in policies.items():
-        result = jax.jit(lambda k, p=policy: rollout(env, p, k))(keys)
-        rows[name] = summarize(jax.device_get(result))
-    return rows
+    branches = [lambda state, key, p=p: jnp.asarray(p(state, key), jnp.int32) for p in policies.values()]
+
+    @jax.jit
+    def run(keys, index):
+        return rollout(env, lambda state, key: jax.lax.switch(index, branches, state, key), keys)
+
+    return {name: summarize(jax.device_get(run(keys, jnp.int32(i)))) for i, name in enumerate(policies)}
 
 
 def format_table(rows: dict) -> str:
