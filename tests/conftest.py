@@ -1,8 +1,20 @@
 import os
+import shutil
+import tempfile
 
 # Two XLA host devices, so the sharded code paths run on CPU; set before JAX starts.
 if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2").strip()
+
+# One persistent compilation cache for the whole test run: the pytest process sets it
+# before the xdist workers start, so they and every training subprocess a test starts
+# inherit it, and a program that several tests (or processes) build compiles once.
+# Compilation dominates the suite.  A fresh cache each run, removed at its end, so
+# the suite's time is always that of a clean machine.
+if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="sourceseek-test-jax-cache-")
+    os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0.2"
+    os.environ["SOURCESEEK_TEST_CACHE_OWNER"] = str(os.getpid())  # this process removes it at the end
 
 import jax  # noqa: E402
 import jax.numpy as jnp
@@ -11,6 +23,12 @@ import pytest
 from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.env import SourceSeekEnv
 from sourceseek_jax.forest import Forest
+
+
+def pytest_unconfigure(config):
+    if os.environ.get("SOURCESEEK_TEST_CACHE_OWNER") == str(os.getpid()):
+        shutil.rmtree(os.environ["JAX_COMPILATION_CACHE_DIR"], ignore_errors=True)
+
 
 # Run each pure function both as plain Python-on-JAX and compiled.
 JIT_VARIANTS = pytest.mark.parametrize("variant", [lambda f: f, jax.jit], ids=["eager", "jit"])
@@ -36,3 +54,36 @@ def make_forest(xy, radius, height=20.0) -> Forest:
         height=jnp.broadcast_to(jnp.asarray(height, jnp.float32), (n,)),
         active=jnp.ones((n,), bool),
     )
+
+
+# The one tiny training run -----------------------------------------------------------
+#: Flags of the smallest run that still exercises everything (a forest, learning from
+#: iteration 4 on, replay wrap-around, two devices).  The training tests share it, so
+#: with the compilation cache above each of its programs compiles once per test run.
+TINY_ARGV = [
+    "--num-envs", "16", "--num-trees", "10", "--iterations-per-epoch", "8", "--learning-starts", "4",
+    "--replay-capacity", "256", "--batch-size", "16", "--hidden", "32,16", "--conv-features", "4,4,4",
+    "--no-progress",
+]  # fmt: skip
+
+
+def tiny_config(**train):
+    """``TINY_ARGV`` as a ``Config``, with some ``TrainConfig`` fields replaced."""
+    import dataclasses
+
+    from sourceseek_jax import cli
+
+    config, _ = cli.parse_args(TINY_ARGV)
+    return dataclasses.replace(config, train=dataclasses.replace(config.train, **train))
+
+
+@pytest.fixture(scope="session")
+def tiny_run(tmp_path_factory):
+    """The tiny run trained once (per xdist worker) through the CLI: 4 epochs on two
+    devices, checkpoints after epochs 2 and 4.  Shared: copy it before changing it."""
+    from sourceseek_jax import cli
+
+    root = tmp_path_factory.mktemp("runs")
+    argv = TINY_ARGV + ["--epochs", "4", "--checkpoint-every-epochs", "2", "--runs-dir", str(root)]
+    assert cli.main(argv + ["--run-name", "tiny"]) == 0
+    return root / "tiny"

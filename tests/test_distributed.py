@@ -15,6 +15,8 @@ from sourceseek_jax.checkpoint import Checkpointer
 from sourceseek_jax.dqn import make_train
 from sourceseek_jax.training import read_metrics
 
+from .conftest import TINY_ARGV
+
 ROOT = Path(__file__).resolve().parent.parent
 NO_ENV: dict = {}
 
@@ -63,11 +65,7 @@ def test_the_cli_refuses_a_bad_group_with_exit_2_and_no_run_dir(tmp_path, capsys
 
 
 # Two processes on loopback ----------------------------------------------------------
-SMALL = [
-    "--num-envs", "16", "--num-trees", "10", "--iterations-per-epoch", "12", "--learning-starts", "4",
-    "--replay-capacity", "256", "--batch-size", "16", "--hidden", "32,16", "--conv-features", "8,8,8",
-    "--epochs", "2", "--checkpoint-every-epochs", "1", "--no-progress",
-]  # fmt: skip
+SMALL = TINY_ARGV + ["--epochs", "2", "--checkpoint-every-epochs", "1"]
 
 
 def _free_port() -> int:
@@ -76,6 +74,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.float_sensitive
 @pytest.mark.skipif(len(jax.devices()) < 2, reason="the single-process reference needs two XLA devices")
 def test_two_processes_on_loopback_train_and_their_checkpoint_restores_in_one_process(tmp_path):
     coordinator = f"127.0.0.1:{_free_port()}"

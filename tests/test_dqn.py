@@ -21,6 +21,9 @@ from sourceseek_jax.dqn import (
 
 from .conftest import JIT_VARIANTS
 
+# Schedules, targets and network outputs compared across eager and compiled code.
+pytestmark = pytest.mark.float_sensitive
+
 
 @JIT_VARIANTS
 def test_epsilon_follows_seed_equation(variant):
@@ -126,7 +129,7 @@ def test_loss_ignores_zero_weight_samples(small):
     opt = make_optimizer(cfg.train)
     from sourceseek_jax.dqn import TrainState
 
-    update = make_update_step(cfg.train, net, opt)
+    update = jax.jit(make_update_step(cfg.train, net, opt))  # the program the test above compiles
     state = TrainState(params=params, target_params=params, opt_state=opt.init(params), updates=jnp.int32(0))
     obs = jax.random.uniform(jax.random.key(5), (16, cfg.env.obs_size), minval=0.1)
     base = replay_lib.Batch(

@@ -11,6 +11,9 @@ from sourceseek_jax.wrappers import AutoResetVecEnv
 
 from .conftest import make_forest
 
+# Flight physics against thresholds (hover, set speeds, crashes): float results.
+pytestmark = pytest.mark.float_sensitive
+
 
 @pytest.fixture(scope="module")
 def quad(env_config):
@@ -53,8 +56,13 @@ def test_direction_actions_reach_set_speed_within_1_s(fly, env_config, action):
     assert np.all(np.abs(others) < 0.1 * speed)
 
 
-def test_observation_layout_and_no_source(env, env_config):
-    state = env.reset(jax.random.key(0))
+@pytest.fixture(scope="module")
+def reset(env):
+    return jax.jit(env.reset)  # compiled once: a reset run op by op costs seconds
+
+
+def test_observation_layout_and_no_source(env, env_config, reset):
+    state = reset(jax.random.key(0))
     layout = observation_layout(env_config)
     assert state.obs.shape == (env_config.obs_size,)
     assert sum(s.stop - s.start for s in layout.values()) == env_config.obs_size
@@ -63,12 +71,12 @@ def test_observation_layout_and_no_source(env, env_config):
     depth = state.obs[layout["depth"]]
     assert np.all((depth >= 0) & (depth <= 1))
     # The same key gives the same world.
-    again = env.reset(jax.random.key(0))
+    again = reset(jax.random.key(0))
     assert np.array_equal(again.obs, state.obs)
 
 
-def test_step_updates_history_and_horizon(env, env_config):
-    state = env.reset(jax.random.key(3))
+def test_step_updates_history_and_horizon(env, env_config, reset):
+    state = reset(jax.random.key(3))
     step_length = env_config.scaling_factor_mps * env_config.control_period_s
     expected_n = np.ceil(env_config.horizon_factor * float(state.metrics["distance_m"]) / step_length)
     assert int(state.max_steps) == min(expected_n, env_config.max_episode_steps)
@@ -83,7 +91,7 @@ def test_step_updates_history_and_horizon(env, env_config):
 
 def test_truncation_after_n_steps():
     env = SourceSeekEnv(EnvConfig(num_trees=0, max_episode_steps=3))
-    state = env.reset(jax.random.key(0))
+    state = jax.jit(env.reset)(jax.random.key(0))
     step = jax.jit(env.step)
     flags = []
     for _ in range(3):
@@ -95,14 +103,14 @@ def test_truncation_after_n_steps():
 def test_goal_terminates_with_goal_reward():
     cfg = EnvConfig(num_trees=0, min_source_distance_m=0.0, goal_radius_m=50 / 2 - 1e-3, arena_size_m=50.0)
     env = SourceSeekEnv(cfg)
-    state = jax.jit(env.step)(env.reset(jax.random.key(0)), jnp.int32(HOVER))
+    state = jax.jit(env.step)(jax.jit(env.reset)(jax.random.key(0)), jnp.int32(HOVER))
     assert bool(state.terminated) and float(state.metrics["success"]) == 1.0
     assert float(state.metrics["reward_goal"]) == 1000.0
 
 
 def test_flying_into_the_ground_is_a_collision():
     env = SourceSeekEnv(EnvConfig(num_trees=0))
-    state = env.reset(jax.random.key(0))
+    state = jax.jit(env.reset)(jax.random.key(0))
     step = jax.jit(env.step)
     for _ in range(20):
         state = step(state, jnp.int32(5))  # -z
@@ -115,8 +123,15 @@ def test_flying_into_the_ground_is_a_collision():
     assert float(state.clearance_m) == pytest.approx(float(state.data.qpos[2]) - 0.25, abs=1e-5)
 
 
-def test_no_nan_over_1000_random_steps_in_64_worlds(env):
+@pytest.fixture(scope="module")
+def worlds(env):
+    """The 64 worlds of ``env`` batched, with their reset and step compiled once for the tests below."""
     vec = AutoResetVecEnv(env)
+    return vec, jax.jit(vec.reset), jax.jit(vec.step)
+
+
+def test_no_nan_over_1000_random_steps_in_64_worlds(worlds):
+    vec, _, _ = worlds
 
     @jax.jit
     def rollout(key):
@@ -135,11 +150,21 @@ def test_no_nan_over_1000_random_steps_in_64_worlds(env):
     assert int(done.sum()) > 64  # episodes ended and were reset along the way
 
 
-def test_auto_reset_gives_new_forest_and_keeps_final_obs(env):
-    vec = AutoResetVecEnv(env)
-    states = vec.reset(jax.random.split(jax.random.key(0), 4))
-    states = states.replace(max_steps=jnp.array([1, 5, 5, 5], jnp.int32))
-    after = jax.jit(vec.step)(states, jnp.full((4,), HOVER, jnp.int32))
+def test_step_compiles_once(worlds):
+    vec, reset, _ = worlds
+    counted = chex.assert_max_traces(n=1)(vec.step)
+    step = jax.jit(counted)
+    states = reset(jax.random.split(jax.random.key(0), 64))
+    for i in range(3):
+        states = step(states, jnp.full((64,), i % 7, jnp.int32))
+    chex.clear_trace_counter()
+
+
+def test_auto_reset_gives_new_forest_and_keeps_final_obs(worlds):
+    _, reset, step = worlds
+    states = reset(jax.random.split(jax.random.key(0), 64))
+    states = states.replace(max_steps=jnp.full((64,), 5, jnp.int32).at[0].set(1))
+    after = step(states, jnp.full((64,), HOVER, jnp.int32))
     assert bool(after.truncated[0]) and not bool(after.truncated[1])
     assert not np.allclose(after.forest.xy[0], states.forest.xy[0])
     np.testing.assert_array_equal(after.forest.xy[1], states.forest.xy[1])
@@ -149,16 +174,6 @@ def test_auto_reset_gives_new_forest_and_keeps_final_obs(env):
     assert float(after.metrics["episode_return"][0]) == pytest.approx(float(after.reward[0]))
     assert not np.allclose(after.final_obs[0], after.obs[0])
     np.testing.assert_array_equal(after.final_obs[1], after.obs[1])
-
-
-def test_step_compiles_once(env):
-    vec = AutoResetVecEnv(env)
-    counted = chex.assert_max_traces(n=1)(vec.step)
-    step = jax.jit(counted)
-    states = vec.reset(jax.random.split(jax.random.key(0), 8))
-    for i in range(3):
-        states = step(states, jnp.full((8,), i % 7, jnp.int32))
-    chex.clear_trace_counter()
 
 
 def test_readme_snippet_steps_512_worlds():
@@ -186,35 +201,38 @@ def test_bad_config_raises_naming_field(field, value):
         EnvConfig(**{field: value})
 
 
-def test_fast_and_plain_reset_paths_agree(env):
-    few, every = AutoResetVecEnv(env, reset_budget=2), AutoResetVecEnv(env, reset_budget=64)
+def test_a_time_step_so_small_that_the_period_overflows_is_refused():
+    # Found by the hypothesis test of the CLI: 0.2 / 5e-324 is inf, and round(inf) raised OverflowError.
+    with pytest.raises(ValueError, match="control_period_s"):
+        EnvConfig(physics_dt_s=5e-324)
 
-    def rollout(vec):
-        @jax.jit
-        def run(key):
-            states = vec.reset(jax.random.split(key, 64))
-            states = states.replace(max_steps=jnp.arange(64, dtype=jnp.int32) % 7 + 1)
 
-            def body(states, k):
-                states = vec.step(states, jax.random.randint(k, (64,), 0, 7))
-                return states, jnp.sum(states.terminated | states.truncated)
+def test_fast_and_plain_reset_paths_agree(env, worlds):
+    few, reset, step_few = worlds  # resets up to 64 / 16 = 4 worlds a step the fast way
+    every = AutoResetVecEnv(env, reset_budget=64)
+    step_every = jax.jit(every.step)
 
-            return jax.lax.scan(body, states, jax.random.split(key, 12))
+    def rollout(step):
+        states = reset(jax.random.split(jax.random.key(5), 64))
+        states = states.replace(max_steps=jnp.arange(64, dtype=jnp.int32) % 7 + 1)
+        done = []
+        for k in jax.random.split(jax.random.key(6), 12):
+            states = step(states, jax.random.randint(k, (64,), 0, 7))
+            done.append(int(jnp.sum(states.terminated | states.truncated)))
+        return states, np.array(done)
 
-        return run(jax.random.key(5))
-
-    (a, done_a), (b, _) = rollout(few), rollout(every)
-    assert int(done_a.max()) > 2 and int(done_a.min()) <= 2  # both paths were taken
+    (a, done_a), (b, _) = rollout(step_few), rollout(step_every)
+    assert few.reset_budget == 4 and done_a.max() > 4 and done_a.min() <= 4  # both paths were taken
     chex.assert_trees_all_equal(jax.random.key_data(a.key), jax.random.key_data(b.key))
     chex.assert_trees_all_equal(a.replace(key=None), b.replace(key=None))
 
 
-def test_world_mjcf_loads_in_mujoco(env, env_config, tmp_path):
+def test_world_mjcf_loads_in_mujoco(env, env_config, reset, tmp_path):
     import mujoco
 
     from sourceseek_jax.scene import write_world_mjcf
 
-    state = env.reset(jax.random.key(2))
+    state = reset(jax.random.key(2))
     path = write_world_mjcf(state, env_config.scene_path, tmp_path / "world.xml")
     model = mujoco.MjModel.from_xml_path(str(path))
     trunks = [model.geom(i).name for i in range(model.ngeom) if model.geom(i).name.startswith("trunk_")]
@@ -225,8 +243,8 @@ def test_world_mjcf_loads_in_mujoco(env, env_config, tmp_path):
     np.testing.assert_allclose(data.qpos[:3], np.asarray(state.data.qpos[:3]), atol=1e-4)
 
 
-def test_non_finite_physics_cuts_the_episode_off_and_is_counted(env):
-    state = env.reset(jax.random.key(4))
+def test_non_finite_physics_cuts_the_episode_off_and_is_counted(env, reset):
+    state = reset(jax.random.key(4))
     broken = state.replace(data=state.data.replace(qvel=state.data.qvel.at[0].set(jnp.nan)))
     after = jax.jit(env.step)(broken, jnp.int32(0))
     assert bool(after.truncated) and not bool(after.terminated) and float(after.metrics["nonfinite"]) == 1.0

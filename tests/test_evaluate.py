@@ -1,4 +1,5 @@
 import json
+import shutil
 
 import jax
 import jax.numpy as jnp
@@ -11,6 +12,7 @@ from sourceseek_jax.env import SourceSeekEnv
 from sourceseek_jax.evaluate import eval_keys, rollout, summarize, wilson_interval
 
 
+@pytest.mark.float_sensitive
 def test_summary_of_hand_made_outcomes():
     result = {
         "outcome": np.array([0, 0, 1, 2]),
@@ -41,19 +43,25 @@ TRIVIAL = EnvConfig(num_trees=0, min_source_distance_m=6.0, max_episode_steps=20
 
 def _straight_ahead_worlds(env, n, ahead_m=6.0):
     """Worlds with the source ``ahead_m`` along +x of the start, start and source mid-arena."""
-    states = jax.vmap(env.reset)(eval_keys(7, n))
-    start = states.start_pos.at[:, 0].set(-ahead_m / 2).at[:, 1].set(0.0)
-    source = start.at[:, 0].add(ahead_m).at[:, 2].set(env.config.source_height_m)
-    data = jax.vmap(env.quadrotor.init_data)(start)
-    cfg = env.config
-    # The task's horizon for the new start distance, as reset would set it.
-    d0 = jnp.linalg.norm(source - start, axis=-1)
-    horizon = jnp.ceil(cfg.horizon_factor * d0 / (cfg.scaling_factor_mps * cfg.control_period_s))
-    return states.replace(start_pos=start, source_pos=source, data=data, max_steps=horizon.astype(jnp.int32))
+
+    @jax.jit  # compiled: op by op this costs seconds
+    def place(keys):
+        states = jax.vmap(env.reset)(keys)
+        start = states.start_pos.at[:, 0].set(-ahead_m / 2).at[:, 1].set(0.0)
+        source = start.at[:, 0].add(ahead_m).at[:, 2].set(env.config.source_height_m)
+        data = jax.vmap(env.quadrotor.init_data)(start)
+        cfg = env.config
+        # The task's horizon for the new start distance, as reset would set it.
+        d0 = jnp.linalg.norm(source - start, axis=-1)
+        horizon = jnp.ceil(cfg.horizon_factor * d0 / (cfg.scaling_factor_mps * cfg.control_period_s))
+        return states.replace(start_pos=start, source_pos=source, data=data, max_steps=horizon.astype(jnp.int32))
+
+    return place(eval_keys(7, n))
 
 
 # Within the task's horizon (3x the straight-line steps) chemotaxis's random
 # turns cost it about a third of these worlds; the oracle flies straight.
+@pytest.mark.float_sensitive
 @pytest.mark.parametrize("name,least", [("chemotaxis", 0.5), ("chemotaxis_avoid", 0.5), ("oracle", 1.0)])
 def test_baselines_solve_a_trivial_world(name, least):
     env = SourceSeekEnv(TRIVIAL)
@@ -80,6 +88,7 @@ def _fly(env, policy, states):
     return success
 
 
+@pytest.mark.float_sensitive
 def test_random_baseline_sometimes_reaches_a_source_next_to_it():
     env = SourceSeekEnv(TRIVIAL)
     states = _straight_ahead_worlds(env, 64, ahead_m=2.5)
@@ -106,6 +115,8 @@ def test_evaluation_keys_never_overlap_training_keys():
     cfg = EnvConfig(num_envs=64, max_episode_steps=5)  # short episodes: many auto-resets
     vec = AutoResetVecEnv(SourceSeekEnv(cfg))
 
+    reset = jax.jit(vec.reset)  # once for all seeds, as the scan below
+
     @jax.jit  # once for all seeds: only the states differ
     def reset_candidates(states):
         def body(states, t):
@@ -123,7 +134,7 @@ def test_evaluation_keys_never_overlap_training_keys():
         trainer = make_train(Config(env=cfg, train=TrainConfig(seed=seed, replay_capacity=64 * 8)))
         # The world keys exactly as Trainer.init draws them.
         k_env = jax.random.split(trainer.root_key(), 3)[1]
-        states = vec.reset(jax.random.split(k_env, 64))
+        states = reset(jax.random.split(k_env, 64))
         keys, done, agrees = (np.asarray(x) for x in reset_candidates(states))
         assert agrees.all()
         assert done.sum() > 64  # plenty of auto-resets were checked
@@ -131,35 +142,14 @@ def test_evaluation_keys_never_overlap_training_keys():
         assert not evaluation & {tuple(k) for k in used}
 
 
-def test_eval_json_schema(tmp_path):
-    from sourceseek_jax import cli, evaluate
+def test_eval_json_schema(tiny_run, tmp_path):
+    from sourceseek_jax import evaluate
 
-    argv = [
-        "--num-envs",
-        "16",
-        "--epochs",
-        "1",
-        "--iterations-per-epoch",
-        "4",
-        "--replay-capacity",
-        "256",
-        "--batch-size",
-        "16",
-        "--hidden",
-        "16",
-        "--conv-features",
-        "4,4,4",
-        "--no-progress",
-        "--runs-dir",
-        str(tmp_path),
-        "--run-name",
-        "r",
-    ]
-    assert cli.main(argv) == 0
-    assert evaluate.main(["--run", str(tmp_path / "r"), "--episodes", "20", "--num-trees", "10"]) == 0
+    shutil.copytree(tiny_run, tmp_path / "r")  # evaluate writes into the run directory
+    assert evaluate.main(["--run", str(tmp_path / "r"), "--episodes", "20", "--num-trees", "5"]) == 0
     report = json.loads((tmp_path / "r" / "eval.json").read_text())
     assert report["schema_version"] == 1 and report["episodes"] == 20
-    assert report["env_overrides"] == {"num_trees": 10}
+    assert report["env_overrides"] == {"num_trees": 5}
     assert set(report["policies"]) == {"agent", "random", "chemotaxis", "chemotaxis_avoid", "oracle"}
     for row in report["policies"].values():
         for key in (

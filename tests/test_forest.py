@@ -1,6 +1,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -8,6 +9,9 @@ from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.forest import cast_rays, ray_directions, sample_forest, trunk_collision
 
 from .conftest import make_forest
+
+# Ray and collision geometry against hand values: float results.
+pytestmark = pytest.mark.float_sensitive
 
 
 def _check_forest(cfg, forest, start, source):

@@ -24,6 +24,8 @@ from sourceseek_jax.config import EnvConfig, TrainConfig
 from sourceseek_jax.dqn import make_train
 from sourceseek_jax.training import EXIT_NONFINITE, read_metrics
 
+from .conftest import TINY_ARGV
+
 ROOT = Path(__file__).resolve().parent.parent
 FIELDS = [(cls, f) for cls in (EnvConfig, TrainConfig) for f in dataclasses.fields(cls)]
 
@@ -148,17 +150,41 @@ def test_a_path_with_line_breaking_characters_still_gives_one_line(tmp_path, cap
 
 
 # Numeric faults ----------------------------------------------------------------------
-SMALL = ["--num-envs", "16", "--num-trees", "10", "--iterations-per-epoch", "6", "--replay-capacity", "256",
-         "--batch-size", "16", "--hidden", "32,16", "--conv-features", "4,4,4", "--no-progress"]  # fmt: skip
+SMALL = TINY_ARGV
+
+
+def test_non_finite_loss_stops_training_and_keeps_the_last_good_checkpoint(tiny_run, tmp_path, capsys):
+    run_dir = tmp_path / "boom"
+    shutil.copytree(tiny_run, run_dir)  # checkpoints after epochs 2 and 4
+    config = cli.load_run_config(run_dir)
+    longer = dataclasses.replace(config, train=dataclasses.replace(config.train, epochs=config.train.epochs + 2))
+    (run_dir / "config.json").write_text(cli.json.dumps(cli.config_to_dict(longer)))
+    trainer = make_train(config)
+    ckpt = Checkpointer(run_dir)
+    epoch, carry = ckpt.restore(trainer.init, trainer.root_key())
+    # Rewards at the top of float32 in the replay: every n-step return sampled overflows, and the loss with it.
+    huge = jnp.full_like(carry.replay.reward, jnp.finfo(jnp.float32).max)
+    ckpt.manager.delete(epoch)  # orbax never overwrites a step
+    ckpt.save(epoch, carry.replace(replay=carry.replay.replace(reward=huge)))
+    ckpt.close()
+    capsys.readouterr()
+    assert cli.main(["--resume", str(run_dir), "--no-progress"]) == EXIT_NONFINITE
+    err = capsys.readouterr().err
+    assert "non-finite in epoch 5" in err and "epoch 4, is kept" in err
+    assert Checkpointer(run_dir).epochs() == [2, 4]  # epoch 5 was not saved
+    assert [r["epoch"] for r in read_metrics(run_dir / "metrics.jsonl")] == [1, 2, 3, 4]  # nor logged
+    _, kept = Checkpointer(run_dir).restore(trainer.init, trainer.root_key())
+    assert all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree.leaves(kept.train.params))
 
 
 def test_a_world_with_broken_physics_is_reset_counted_and_kept_out_of_learning():
-    config, _ = cli.parse_args(SMALL + ["--learning-starts", "0"])
-    trainer = make_train(config)
-    carry = jax.jit(trainer.init)(trainer.root_key())
+    # The tiny run's own program on both devices (the CLI's; compiled once by the test above).
+    config, _ = cli.parse_args(SMALL)  # learning from iteration 4, after the broken step is stored
+    trainer = make_train(config, cli.device_mesh(config, None))
+    carry = trainer.init_placed(trainer.root_key())
     data = carry.env.data
     broken = carry.replace(env=carry.env.replace(data=data.replace(qvel=data.qvel.at[3, 0].set(jnp.nan))))
-    after, metrics = jax.jit(trainer.run_epoch)(broken)
+    after, metrics = trainer.compile_epoch(carry)(trainer.place(broken))
     assert float(metrics["nonfinite"]) == 1.0
     row = 0  # the first iteration's row holds world 3's broken step
     assert bool(after.replay.last[row, 3]) and not bool(after.replay.terminated[row, 3])  # a seam never sampled
@@ -166,33 +192,18 @@ def test_a_world_with_broken_physics_is_reset_counted_and_kept_out_of_learning()
     assert all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree.leaves(after.train.params))
 
 
-def test_non_finite_loss_stops_training_and_keeps_the_last_good_checkpoint(tmp_path, capsys):
-    # Epoch 1 only collects (learning starts after it); learning with rewards of 1e38 then overflows.
-    argv = SMALL + ["--epochs", "3", "--learning-starts", "6", "--checkpoint-every-epochs", "1",
-                    "--reward-scale", "1e38", "--runs-dir", str(tmp_path), "--run-name", "boom"]  # fmt: skip
-    assert cli.main(argv) == EXIT_NONFINITE
-    err = capsys.readouterr().err
-    assert "non-finite" in err and "epoch 1, is kept" in err
-    run_dir = tmp_path / "boom"
-    assert Checkpointer(run_dir).epochs() == [1]
-    config = cli.load_run_config(run_dir)
-    trainer = make_train(config)
-    _, carry = Checkpointer(run_dir).restore(trainer.init, trainer.root_key())
-    assert all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree.leaves(carry.train.params))
-
-
 # Corrupt checkpoints and the disk -----------------------------------------------------
-def test_corrupt_newest_checkpoint_falls_back_to_the_previous_one(tmp_path, capsys):
-    argv = SMALL + ["--epochs", "2", "--checkpoint-every-epochs", "1", "--runs-dir", str(tmp_path), "--run-name", "c"]
-    assert cli.main(argv) == 0
+def test_corrupt_newest_checkpoint_falls_back_to_the_previous_one(tiny_run, tmp_path, capsys):
     run_dir = tmp_path / "c"
+    shutil.copytree(tiny_run, run_dir)  # checkpoints after epochs 2 and 4
     config = cli.load_run_config(run_dir)
     trainer = make_train(config)
     ckpt = Checkpointer(run_dir)
-    _, good = ckpt.restore(trainer.init, trainer.root_key(), epoch=1)
-    # Flip bytes in the largest data file of epoch 2 (the replay), as a bad disk would.
+    assert ckpt.epochs() == [2, 4]
+    _, good = ckpt.restore(trainer.init, trainer.root_key(), epoch=2)
+    # Flip bytes in the largest data file of epoch 4 (the replay), as a bad disk would.
     files = sorted(
-        (p for p in (run_dir / "checkpoints" / "2").rglob("*") if p.is_file()), key=lambda p: p.stat().st_size
+        (p for p in (run_dir / "checkpoints" / "4").rglob("*") if p.is_file()), key=lambda p: p.stat().st_size
     )
     blob = bytearray(files[-1].read_bytes())
     for i in range(len(blob) // 3, len(blob) // 3 + 64):
@@ -200,7 +211,7 @@ def test_corrupt_newest_checkpoint_falls_back_to_the_previous_one(tmp_path, caps
     files[-1].write_bytes(bytes(blob))
     capsys.readouterr()
     epoch, carry = ckpt.restore(trainer.init, trainer.root_key())
-    assert epoch == 1 and trees_equal(carry, good)
+    assert epoch == 2 and trees_equal(carry, good)
     assert "warning" in capsys.readouterr().err
     ckpt.close()
 
@@ -221,15 +232,16 @@ def test_a_runs_dir_that_cannot_be_created_is_refused(tmp_path, capsys):
 
 
 # Interrupted processes -------------------------------------------------------------------
-# Epochs long enough (a few tenths of a second) for a kill to land inside one.
-TINY = SMALL + ["--epochs", "8", "--checkpoint-every-epochs", "1", "--iterations-per-epoch", "150"]
+# The tiny run's own program (compiled once for the whole test run), saved after every
+# epoch: a kill lands in an epoch, in writing its metrics or in saving its checkpoint.
+EPOCHS = 30
+TINY = SMALL + ["--epochs", str(EPOCHS), "--checkpoint-every-epochs", "1"]
 
 
-def _env(cache: Path) -> dict:
-    env = dict(os.environ)
-    env["JAX_COMPILATION_CACHE_DIR"] = str(cache)  # later processes skip most of the compiling
-    env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
-    return env
+def _env() -> dict:
+    # The test run's compilation cache (conftest.py) is inherited: later processes skip most of the compiling.
+    assert "JAX_COMPILATION_CACHE_DIR" in os.environ
+    return dict(os.environ)
 
 
 def _train(args, env, **kw):
@@ -253,10 +265,11 @@ def _wait_for_checkpoint_after(run_dir: Path, epoch: int, proc, timeout=240.0) -
 
 
 def test_kill_9_at_random_moments_then_resume_matches_an_uninterrupted_run(tmp_path):
-    env = _env(tmp_path / "cache")
+    env = _env()
     runs = ["--runs-dir", str(tmp_path)]
-    full = _train(TINY + runs + ["--run-name", "full"], env, stdout=subprocess.DEVNULL)
-    assert full.wait(timeout=600) == 0
+    # The uninterrupted reference, in this process: its programs land in the shared
+    # compilation cache, so the training processes below load them instead of compiling.
+    assert cli.main(TINY + runs + ["--run-name", "full"]) == 0
     run_dir = tmp_path / "cut"
     rng = random.Random(0)
     args = TINY + runs + ["--run-name", "cut"]
@@ -279,13 +292,13 @@ def test_kill_9_at_random_moments_then_resume_matches_an_uninterrupted_run(tmp_p
     config = cli.load_run_config(run_dir)
     trainer = make_train(config)
     (ea, a), (eb, b) = (Checkpointer(d).restore(trainer.init, trainer.root_key()) for d in (tmp_path / "full", run_dir))
-    assert ea == eb == 8
+    assert ea == eb == EPOCHS
     assert trees_equal(a, b)
-    assert [r["epoch"] for r in read_metrics(run_dir / "metrics.jsonl")] == list(range(1, 9))
+    assert [r["epoch"] for r in read_metrics(run_dir / "metrics.jsonl")] == list(range(1, EPOCHS + 1))
 
 
 def test_ctrl_c_saves_a_checkpoint_exits_0_and_says_how_to_resume(tmp_path):
-    env = _env(tmp_path / "cache")
+    env = _env()
     run_dir = tmp_path / "int"
     proc = _train(TINY + ["--runs-dir", str(tmp_path), "--run-name", "int", "--epochs", "1000"], env,
                   stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip

@@ -69,7 +69,7 @@ def test_samples_match_brute_force_across_seams_and_wrap(flags, n_step, rows, se
     size = min(rows, len(flags))
     if size <= n_step:
         return
-    batch = replay.sample(state, jax.random.key(seed), 128, n_step, gamma)
+    batch = jax.device_get(replay.sample(state, jax.random.key(seed), 128, n_step, gamma))  # numpy: cheap to index
     oldest = len(flags) - size
     newest_sampleable = len(flags) - 1 - n_step
     for i in range(128):
@@ -91,7 +91,7 @@ def test_n_step_hand_values():
     # Rewards 1, 2, 3, 4; the third transition is terminal.
     flags = [(False, False), (False, False), (True, False), (False, False), (False, False), (False, False)]
     state = _fill(8, flags, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0], worlds=1)
-    batch = replay.sample(state, jax.random.key(0), 64, 3, 0.5)
+    batch = jax.device_get(replay.sample(state, jax.random.key(0), 64, 3, 0.5))
     seen = {}
     for i in range(64):
         seen[int(batch.obs[i, 0])] = (float(batch.reward[i]), float(batch.discount[i]), int(batch.next_obs[i, 0]))

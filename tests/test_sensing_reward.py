@@ -11,6 +11,10 @@ from sourceseek_jax.sensing import heat_signal, signal_strength
 
 from .conftest import JIT_VARIANTS, make_forest
 
+# Sensor and reward values against hand values, eager and compiled.
+pytestmark = pytest.mark.float_sensitive
+
+
 CFG = EnvConfig()
 
 

@@ -1,6 +1,7 @@
 """The world axis sharded over two host devices computes what one device does."""
 
 import dataclasses
+import shutil
 
 import jax
 import jax.numpy as jnp
@@ -9,22 +10,13 @@ import pytest
 
 from sourceseek_jax import cli, replay, sharding
 from sourceseek_jax.checkpoint import Checkpointer
-from sourceseek_jax.config import Config, EnvConfig, TrainConfig
 from sourceseek_jax.dqn import make_train
+
+from .conftest import TINY_ARGV, tiny_config
 
 pytestmark = pytest.mark.skipif(len(jax.devices()) < 2, reason="needs two XLA devices (tests/conftest.py sets them)")
 
-SMALL = Config(
-    env=EnvConfig(num_envs=16, num_trees=10),
-    train=TrainConfig(
-        iterations_per_epoch=12,
-        learning_starts=4,
-        replay_capacity=16 * 16,
-        batch_size=16,
-        hidden=(32, 16),
-        conv_features=(8, 8, 8),
-    ),
-)
+SMALL = tiny_config()
 
 
 def _random_replay(rows, worlds, seed=0):
@@ -56,9 +48,11 @@ def test_sharded_sample_is_the_plain_sample(batch_size):
         np.testing.assert_array_equal(np.asarray(getattr(split, field.name)), np.asarray(getattr(plain, field.name)))
 
 
+@pytest.mark.float_sensitive
 def test_one_and_two_devices_train_alike():
     one = make_train(SMALL)
-    carry1, m1 = jax.jit(one.run_epoch)(jax.jit(one.init)(one.root_key()))
+    start1 = one.init_placed(one.root_key())
+    carry1, m1 = one.compile_epoch(start1)(start1)  # the CLI's program on one device
     two = make_train(SMALL, sharding.make_mesh(2))
     start = two.init_placed(two.root_key())
     assert start.env.obs.sharding.spec[0] == sharding.WORLDS
@@ -70,7 +64,7 @@ def test_one_and_two_devices_train_alike():
     np.testing.assert_array_equal(np.asarray(carry1.replay.last), np.asarray(carry2.replay.last))
     assert float(m1["episodes"]) == float(m2["episodes"])
     # Not bit for bit: XLA compiles the physics for 8 worlds per device instead of 16 and
-    # rounds some float32 sums differently; 12 control steps drift by about 2e-5.
+    # rounds some float32 sums differently; a dozen control steps drift by about 2e-5.
     np.testing.assert_allclose(np.asarray(carry1.env.obs), np.asarray(carry2.env.obs), rtol=1e-4, atol=1e-4)
     # The gradient is also summed in another order over two devices.
     for a, b in zip(jax.tree.leaves(carry1.train.params), jax.tree.leaves(carry2.train.params), strict=True):
@@ -90,11 +84,7 @@ def test_counts_that_do_not_split_are_refused_or_avoided():
     assert sharding.auto_mesh(num_envs=16, batch_size=16).size == 2
 
 
-TINY = [
-    "--num-envs", "16", "--num-trees", "10", "--epochs", "2", "--iterations-per-epoch", "8",
-    "--replay-capacity", "256", "--batch-size", "16", "--hidden", "32,16", "--conv-features", "8,8,8",
-    "--checkpoint-every-epochs", "1", "--no-progress",
-]  # fmt: skip
+TINY = TINY_ARGV + ["--epochs", "2", "--checkpoint-every-epochs", "1"]
 
 
 @pytest.mark.parametrize(
@@ -107,17 +97,18 @@ def test_cli_refuses_device_counts_that_do_not_fit(tmp_path, capsys, extra, fiel
     assert not (tmp_path / "bad").exists()
 
 
-def test_checkpoint_from_two_devices_resumes_on_one(tmp_path):
-    assert cli.main(TINY + ["--runs-dir", str(tmp_path), "--run-name", "r", "--devices", "2", "--epochs", "1"]) == 0
+def test_checkpoint_from_two_devices_resumes_on_one(tiny_run, tmp_path):
     run_dir = tmp_path / "r"
+    shutil.copytree(tiny_run, run_dir)  # trained by the CLI on both devices (16 worlds split)
     config = cli.load_run_config(run_dir)
+    assert cli.device_mesh(config, None).size == 2
     # The same run continued for another epoch on one device.
-    two_epochs = dataclasses.replace(config, train=dataclasses.replace(config.train, epochs=2))
-    (run_dir / "config.json").write_text(cli.json.dumps(cli.config_to_dict(two_epochs)))
+    longer = dataclasses.replace(config, train=dataclasses.replace(config.train, epochs=config.train.epochs + 1))
+    (run_dir / "config.json").write_text(cli.json.dumps(cli.config_to_dict(longer)))
     assert cli.main(["--resume", str(run_dir), "--devices", "1", "--no-progress"]) == 0
-    trainer = make_train(two_epochs)
+    trainer = make_train(longer)
     ckpt = Checkpointer(run_dir)
     epoch, carry = ckpt.restore(trainer.init, trainer.root_key())
     ckpt.close()
-    assert epoch == 2 and int(carry.iteration) == 16
+    assert epoch == longer.train.epochs and int(carry.iteration) == epoch * config.train.iterations_per_epoch
     assert all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree.leaves(carry.train.params))

@@ -13,11 +13,9 @@ from sourceseek_jax.dqn import make_train
 from sourceseek_jax.evaluate import agent_policy, evaluate_policies
 from sourceseek_jax.training import TIMING_FIELDS, read_metrics, run_training
 
-TINY = [
-    "--num-envs", "32", "--num-trees", "10", "--epochs", "4", "--iterations-per-epoch", "10",
-    "--replay-capacity", "2048", "--batch-size", "32", "--hidden", "64,32", "--conv-features", "8,8,8",
-    "--checkpoint-every-epochs", "2", "--no-progress",
-]  # fmt: skip
+from .conftest import TINY_ARGV, tiny_config
+
+TINY = TINY_ARGV + ["--epochs", "4", "--checkpoint-every-epochs", "2"]
 
 
 class _StopAfter:
@@ -41,10 +39,8 @@ def _final_params(run_dir):
 
 
 @pytest.fixture(scope="module")
-def full_run(tmp_path_factory):
-    root = tmp_path_factory.mktemp("runs")
-    assert cli.main(TINY + ["--runs-dir", str(root), "--run-name", "full"]) == 0
-    return root / "full"
+def full_run(tiny_run):
+    return tiny_run  # conftest.py: TINY through the CLI
 
 
 def test_run_directory_contents(full_run):
@@ -65,7 +61,8 @@ def test_run_directory_contents(full_run):
         "env_steps_per_s",
     ):
         assert key in rows[-1]
-    assert rows[-1]["env_steps"] == 4 * 10 * 32
+    cfg = cli.load_run_config(full_run)
+    assert rows[-1]["env_steps"] == 4 * cfg.train.iterations_per_epoch * cfg.env.num_envs
     assert Checkpointer(full_run).latest_epoch() == 4
 
 
@@ -100,28 +97,17 @@ def test_same_config_and_seed_give_identical_metrics(full_run, tmp_path):
     ]
 
 
+@pytest.mark.float_sensitive
 def test_seeds_differ_and_seed_i_alone_reproduces_seed_i():
-    base = Config(
-        env=EnvConfig(num_envs=16, num_trees=10),
-        train=TrainConfig(
-            num_seeds=2,
-            seed=3,
-            iterations_per_epoch=8,
-            replay_capacity=512,
-            batch_size=16,
-            hidden=(32, 16),
-            conv_features=(4, 4, 4),
-            learning_starts=2,
-        ),
-    )
+    base = tiny_config(num_seeds=2, seed=3)
     batch = make_train(base)
     carry, _ = jax.jit(batch.run_epoch)(jax.jit(batch.init)(batch.root_key()))
     p0, p1 = (jax.tree.map(lambda x, i=i: x[i], carry.train.params) for i in (0, 1))
     assert not trees_equal(p0, p1)
     assert not np.array_equal(np.asarray(carry.env.obs[0]), np.asarray(carry.env.obs[1]))
-    alone_cfg = Config(env=base.env, train=TrainConfig(**{**base.train.__dict__, "num_seeds": 1, "seed": 4}))
-    alone = make_train(alone_cfg)
-    single, _ = jax.jit(alone.run_epoch)(jax.jit(alone.init)(alone.root_key()))
+    alone = make_train(tiny_config(seed=4))
+    start = alone.init_placed(alone.root_key())
+    single, _ = alone.compile_epoch(start)(start)  # the CLI's one-device program, which other tests compile too
     # vmap may reorder float32 operations, so states agree to rounding; the
     # trajectory itself (every action taken, every episode end) is identical.
     np.testing.assert_array_equal(np.asarray(single.replay.action), np.asarray(carry.replay.action[1]))
@@ -131,19 +117,29 @@ def test_seeds_differ_and_seed_i_alone_reproduces_seed_i():
         np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-4, atol=1e-5)
 
 
+# An easy world, learned to 0.99-1.00 by each of four seeds under each of SSE4.2,
+# AVX2 and AVX-512 (docs/testing.md), so the threshold holds with margin whatever
+# instruction set XLA compiles for; a learner that does not learn (learning rate
+# 1e-9) stays near 0.  No trunks, a small arena, the source at the drone's flight
+# height and a 3 m goal radius; 4 updates per iteration.  The clearance terms are
+# off: they exist for trunks, and in a 16 m arena the walls would keep the drone
+# inside their margin much of the time.
 EASY = Config(
-    env=EnvConfig(num_envs=256, num_trees=0, arena_size_m=16.0, min_source_distance_m=3.0),
+    env=EnvConfig(num_envs=256, num_trees=0, arena_size_m=16.0, min_source_distance_m=3.0, source_height_m=2.0,
+                  goal_radius_m=3.0),
     train=TrainConfig(epochs=30, iterations_per_epoch=50, replay_capacity=256 * 128, batch_size=256,
-                      updates_per_iteration=2, eps_stop_decay=200.0, learning_starts=10, hidden=(64, 64),
-                      conv_features=(8, 8, 8), learning_rate=1e-3, distance_shaping=0.3),
+                      updates_per_iteration=4, eps_stop_decay=200.0, learning_starts=10, hidden=(64, 64),
+                      conv_features=(8, 8, 8), learning_rate=1e-3, distance_shaping=0.3, clearance_shaping=0.0,
+                      clearance_penalty=0.0),
 )  # fmt: skip
 
 
-def test_learns_an_easy_world_to_at_least_90_percent():
+@pytest.mark.float_sensitive
+def test_learns_an_easy_world_to_at_least_95_percent():
     trainer = make_train(EASY)
     carry, _ = jax.jit(trainer.train)(trainer.root_key())
     rows = evaluate_policies(EASY.env, {"agent": agent_policy(trainer.network, carry.train.params)}, 200, 0)
-    assert rows["agent"]["success_rate"] >= 0.9, rows["agent"]
+    assert rows["agent"]["success_rate"] >= 0.95, rows["agent"]
 
 
 # Command line -------------------------------------------------------------------
@@ -183,7 +179,7 @@ def test_help_lists_every_field_with_its_default(capsys):
 
 def test_existing_run_directory_is_not_overwritten(full_run, capsys):
     before = (full_run / "metrics.jsonl").read_text()
-    assert cli.main(TINY + ["--runs-dir", str(full_run.parent), "--run-name", "full"]) == 2
+    assert cli.main(TINY + ["--runs-dir", str(full_run.parent), "--run-name", full_run.name]) == 2
     assert "exists" in capsys.readouterr().err
     assert (full_run / "metrics.jsonl").read_text() == before
 
