@@ -11,7 +11,7 @@ $(VENV)/.installed: pyproject.toml
 	$(PY) -m pip install -q -e '.[dev]'
 	touch $@
 
-.PHONY: install train test lint bench bench-peer soak evaluate
+.PHONY: install train test test-isa check-wheel lint bench bench-peer soak evaluate
 install: $(VENV)/.installed
 
 train: $(VENV)/.installed
@@ -20,6 +20,22 @@ train: $(VENV)/.installed
 # Compilation dominates the suite; two workers (one per core) keep it short.
 test: $(VENV)/.installed
 	$(PY) -m pytest -q -n 2 --dist loadfile --durations=15
+
+# XLA compiles for the CPU it runs on, and float results (so what is learned) follow
+# the instruction set.  This reruns the tests whose assertions depend on learned
+# values or float rounding (marker float_sensitive) with XLA held to SSE4.2, AVX2
+# and, where this CPU has it, AVX-512, so a threshold that only holds on one
+# machine shows up here rather than on someone else's.
+ISAS := SSE4_2 AVX2 $(if $(shell grep -qw avx512f /proc/cpuinfo 2>/dev/null && echo y),AVX512)
+test-isa: $(VENV)/.installed
+	@set -e; for isa in $(ISAS); do \
+	  echo "== XLA_FLAGS=--xla_cpu_max_isa=$$isa"; \
+	  XLA_FLAGS=--xla_cpu_max_isa=$$isa $(PY) -m pytest -q -n 2 -m float_sensitive; \
+	done
+
+# A plain (non-editable) install: the wheel, in a fresh venv, used from outside the checkout.
+check-wheel: $(VENV)/.installed
+	scripts/check_wheel.sh $(PY)
 
 lint: $(VENV)/.installed
 	$(PY) -m ruff check sourceseek_jax tests benchmarks train.py

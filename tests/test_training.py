@@ -120,12 +120,12 @@ def test_seeds_differ_and_seed_i_alone_reproduces_seed_i():
 # An easy world, learned to 0.99-1.00 by each of four seeds under each of SSE4.2,
 # AVX2 and AVX-512 (docs/testing.md), so the threshold holds with margin whatever
 # instruction set XLA compiles for; a learner that does not learn (learning rate
-# 1e-9) stays near 0.  No trunks, a small arena, the source at the drone's flight
-# height and a 3 m goal radius; 4 updates per iteration.  The clearance terms are
+# 1e-9) gets 0.07.  No trunks, a small arena, the source at the drone's flight
+# height and a 3 m goal radius; 128 worlds, 4 updates per iteration.  The clearance terms are
 # off: they exist for trunks, and in a 16 m arena the walls would keep the drone
 # inside their margin much of the time.
 EASY = Config(
-    env=EnvConfig(num_envs=256, num_trees=0, arena_size_m=16.0, min_source_distance_m=3.0, source_height_m=2.0,
+    env=EnvConfig(num_envs=128, num_trees=0, arena_size_m=16.0, min_source_distance_m=3.0, source_height_m=2.0,
                   goal_radius_m=3.0),
     train=TrainConfig(epochs=30, iterations_per_epoch=50, replay_capacity=256 * 128, batch_size=256,
                       updates_per_iteration=4, eps_stop_decay=200.0, learning_starts=10, hidden=(64, 64),
