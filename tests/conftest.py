@@ -87,3 +87,17 @@ def tiny_run(tmp_path_factory):
     argv = TINY_ARGV + ["--epochs", "4", "--checkpoint-every-epochs", "2", "--runs-dir", str(root)]
     assert cli.main(argv + ["--run-name", "tiny"]) == 0
     return root / "tiny"
+
+
+def extend_run(run_dir, more_epochs: int):
+    """Lets ``--resume run_dir`` train ``more_epochs`` epochs past its config's; returns that config."""
+    import dataclasses
+
+    from sourceseek_jax import cli
+
+    config = cli.load_run_config(run_dir)
+    longer = dataclasses.replace(
+        config, train=dataclasses.replace(config.train, epochs=config.train.epochs + more_epochs)
+    )
+    (run_dir / "config.json").write_text(cli.json.dumps(cli.config_to_dict(longer)))
+    return longer

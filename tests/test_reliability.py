@@ -24,7 +24,7 @@ from sourceseek_jax.config import EnvConfig, TrainConfig
 from sourceseek_jax.dqn import make_train
 from sourceseek_jax.training import EXIT_NONFINITE, read_metrics
 
-from .conftest import TINY_ARGV
+from .conftest import TINY_ARGV, extend_run
 
 ROOT = Path(__file__).resolve().parent.parent
 FIELDS = [(cls, f) for cls in (EnvConfig, TrainConfig) for f in dataclasses.fields(cls)]
@@ -156,10 +156,7 @@ SMALL = TINY_ARGV
 def test_non_finite_loss_stops_training_and_keeps_the_last_good_checkpoint(tiny_run, tmp_path, capsys):
     run_dir = tmp_path / "boom"
     shutil.copytree(tiny_run, run_dir)  # checkpoints after epochs 2 and 4
-    config = cli.load_run_config(run_dir)
-    longer = dataclasses.replace(config, train=dataclasses.replace(config.train, epochs=config.train.epochs + 2))
-    (run_dir / "config.json").write_text(cli.json.dumps(cli.config_to_dict(longer)))
-    trainer = make_train(config)
+    trainer = make_train(extend_run(run_dir, 2))
     ckpt = Checkpointer(run_dir)
     epoch, carry = ckpt.restore(trainer.init, trainer.root_key())
     # Rewards at the top of float32 in the replay: every n-step return sampled overflows, and the loss with it.
@@ -238,14 +235,10 @@ EPOCHS = 30
 TINY = SMALL + ["--epochs", str(EPOCHS), "--checkpoint-every-epochs", "1"]
 
 
-def _env() -> dict:
-    # The test run's compilation cache (conftest.py) is inherited: later processes skip most of the compiling.
+def _train(args, **kw):
+    # It inherits the test run's compilation cache (conftest.py): it loads what earlier processes compiled.
     assert "JAX_COMPILATION_CACHE_DIR" in os.environ
-    return dict(os.environ)
-
-
-def _train(args, env, **kw):
-    return subprocess.Popen([sys.executable, str(ROOT / "train.py"), *args], env=env, cwd=ROOT, text=True, **kw)
+    return subprocess.Popen([sys.executable, str(ROOT / "train.py"), *args], cwd=ROOT, text=True, **kw)
 
 
 def _latest(run_dir: Path) -> int:
@@ -265,7 +258,6 @@ def _wait_for_checkpoint_after(run_dir: Path, epoch: int, proc, timeout=240.0) -
 
 
 def test_kill_9_at_random_moments_then_resume_matches_an_uninterrupted_run(tmp_path):
-    env = _env()
     runs = ["--runs-dir", str(tmp_path)]
     # The uninterrupted reference, in this process: its programs land in the shared
     # compilation cache, so the training processes below load them instead of compiling.
@@ -275,7 +267,7 @@ def test_kill_9_at_random_moments_then_resume_matches_an_uninterrupted_run(tmp_p
     args = TINY + runs + ["--run-name", "cut"]
     kills = 0
     while kills < 2:  # each kill costs a restart; two already resume from a killed resume
-        proc = _train(args, env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        proc = _train(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         if not _wait_for_checkpoint_after(run_dir, _latest(run_dir), proc):
             err = proc.communicate()[1]
             assert proc.returncode == 0, err
@@ -288,7 +280,7 @@ def test_kill_9_at_random_moments_then_resume_matches_an_uninterrupted_run(tmp_p
         kills += 1
         args = ["--resume", str(run_dir), "--no-progress"]
     assert kills >= 2
-    assert _train(["--resume", str(run_dir), "--no-progress"], env, stdout=subprocess.DEVNULL).wait(timeout=600) == 0
+    assert _train(["--resume", str(run_dir), "--no-progress"], stdout=subprocess.DEVNULL).wait(timeout=600) == 0
     config = cli.load_run_config(run_dir)
     trainer = make_train(config)
     (ea, a), (eb, b) = (Checkpointer(d).restore(trainer.init, trainer.root_key()) for d in (tmp_path / "full", run_dir))
@@ -298,9 +290,8 @@ def test_kill_9_at_random_moments_then_resume_matches_an_uninterrupted_run(tmp_p
 
 
 def test_ctrl_c_saves_a_checkpoint_exits_0_and_says_how_to_resume(tmp_path):
-    env = _env()
     run_dir = tmp_path / "int"
-    proc = _train(TINY + ["--runs-dir", str(tmp_path), "--run-name", "int", "--epochs", "1000"], env,
+    proc = _train(TINY + ["--runs-dir", str(tmp_path), "--run-name", "int", "--epochs", "1000"],
                   stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
     assert _wait_for_checkpoint_after(run_dir, 0, proc)
     proc.send_signal(signal.SIGINT)

@@ -12,7 +12,7 @@ from sourceseek_jax import cli, replay, sharding
 from sourceseek_jax.checkpoint import Checkpointer
 from sourceseek_jax.dqn import make_train
 
-from .conftest import TINY_ARGV, tiny_config
+from .conftest import TINY_ARGV, extend_run, tiny_config
 
 pytestmark = pytest.mark.skipif(len(jax.devices()) < 2, reason="needs two XLA devices (tests/conftest.py sets them)")
 
@@ -102,9 +102,7 @@ def test_checkpoint_from_two_devices_resumes_on_one(tiny_run, tmp_path):
     shutil.copytree(tiny_run, run_dir)  # trained by the CLI on both devices (16 worlds split)
     config = cli.load_run_config(run_dir)
     assert cli.device_mesh(config, None).size == 2
-    # The same run continued for another epoch on one device.
-    longer = dataclasses.replace(config, train=dataclasses.replace(config.train, epochs=config.train.epochs + 1))
-    (run_dir / "config.json").write_text(cli.json.dumps(cli.config_to_dict(longer)))
+    longer = extend_run(run_dir, 1)  # the same run continued for another epoch, on one device
     assert cli.main(["--resume", str(run_dir), "--devices", "1", "--no-progress"]) == 0
     trainer = make_train(longer)
     ckpt = Checkpointer(run_dir)
