@@ -190,7 +190,7 @@ def learning_reward(cfg: TrainConfig, before: EnvState, after: EnvState) -> jax.
         def potential(c):
             return -cfg.clearance_shaping * jnp.clip(cfg.clearance_margin_m - c, 0.0, cfg.clearance_margin_m)
 
-        shaping = shaping + cfg.gamma * potential(after.metrics["clearance_m"]) - potential(before.clearance_m)
+        shaping = shaping + (cfg.gamma * potential(after.metrics["clearance_m"]) - potential(before.clearance_m))
     if cfg.clearance_penalty > 0:
         short = jnp.clip(cfg.clearance_margin_m - after.metrics["clearance_m"], 0.0, cfg.clearance_margin_m)
         shaping = shaping - cfg.clearance_penalty * short
