@@ -17,9 +17,11 @@ install: $(VENV)/.installed
 train: $(VENV)/.installed
 	$(PY) train.py $(ARGS)
 
-# Compilation dominates the suite; two workers (one per core) keep it short.
+# Compilation dominates the suite; two workers (one per core) keep it short.  Whole
+# files go to a worker, the slowest first (tests/conftest.py: SLOW_FILES).
+XDIST := -n 2 --dist loadfile --no-loadscope-reorder
 test: $(VENV)/.installed
-	$(PY) -m pytest -q -n 2 --dist loadfile --durations=15
+	$(PY) -m pytest -q $(XDIST) --durations=15
 
 # XLA compiles for the CPU it runs on, and float results (so what is learned) follow
 # the instruction set.  This reruns the tests whose assertions depend on learned
@@ -30,7 +32,7 @@ ISAS := SSE4_2 AVX2 $(if $(shell grep -qw avx512f /proc/cpuinfo 2>/dev/null && e
 test-isa: $(VENV)/.installed
 	@set -e; for isa in $(ISAS); do \
 	  echo "== XLA_FLAGS=--xla_cpu_max_isa=$$isa"; \
-	  XLA_FLAGS=--xla_cpu_max_isa=$$isa $(PY) -m pytest -q -n 2 -m float_sensitive; \
+	  XLA_FLAGS=--xla_cpu_max_isa=$$isa $(PY) -m pytest -q $(XDIST) -m float_sensitive; \
 	done
 
 # A plain (non-editable) install: the wheel, in a fresh venv, used from outside the checkout.

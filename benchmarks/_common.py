@@ -11,6 +11,8 @@ import time
 
 import jax
 
+from sourceseek_jax.hostdevices import xla_flags
+
 
 def best_of(fn, repeats: int = 5) -> float:
     """Minimum wall time of ``fn()`` over ``repeats`` calls (after one warm-up).
@@ -49,9 +51,6 @@ def run_with_devices(script: str, args: list[str], devices: int) -> dict:
     env = dict(os.environ)
     env.pop("XLA_FLAGS", None)
     if devices > 1:
-        env["XLA_FLAGS"] = (
-            f"--xla_force_host_platform_device_count={devices} "
-            "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
-        )
+        env["XLA_FLAGS"] = xla_flags(devices)
     out = subprocess.run([sys.executable, script, *args], env=env, check=True, capture_output=True, text=True).stdout
     return json.loads(out.strip().splitlines()[-1])

@@ -34,7 +34,8 @@ def measure_mjx(num_envs: int, steps: int, devices: int) -> float:
     from sourceseek_jax.config import EnvConfig
     from sourceseek_jax.env import SourceSeekEnv
     from sourceseek_jax.physics import mjx
-    from sourceseek_jax.sharding import WORLDS, make_mesh
+    from sourceseek_jax.sharding import make_mesh
+    from sourceseek_jax.wrappers import WORLDS
 
     quad = SourceSeekEnv(EnvConfig(num_envs=num_envs)).quadrotor
     hover = quad.mj_model.body_subtreemass[0] * 9.81 / 4

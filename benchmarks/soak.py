@@ -38,8 +38,8 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from _common import command_line, machine_line  # noqa: E402
 
+from sourceseek_jax.agents.dqn.train import make_train  # noqa: E402
 from sourceseek_jax.config import Config, default_config  # noqa: E402
-from sourceseek_jax.dqn import make_train  # noqa: E402
 from sourceseek_jax.sharding import auto_mesh, make_mesh  # noqa: E402
 from sourceseek_jax.training import learner_finite  # noqa: E402
 

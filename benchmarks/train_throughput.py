@@ -33,9 +33,10 @@ def measure(num_envs: int, iterations: int, learn: bool, devices: int, repeats: 
     """One point, in this process (JAX already configured for ``devices``)."""
     import jax
 
+    from sourceseek_jax import observation
     from sourceseek_jax import replay as replay_lib
+    from sourceseek_jax.agents.dqn.train import make_train
     from sourceseek_jax.config import Config, default_config
-    from sourceseek_jax.dqn import make_train
     from sourceseek_jax.sharding import make_mesh
 
     base = default_config()
@@ -64,7 +65,7 @@ def measure(num_envs: int, iterations: int, learn: bool, devices: int, repeats: 
         "env_steps_per_s": round(num_envs * iterations / best),
         "compile_s": round(compile_s, 1),
         "replay_bytes_per_transition": replay_lib.bytes_per_transition(carry.replay),
-        "obs_plus_fields_bytes": env.obs_size * 4 + 1 + 4 + 2,
+        "obs_plus_fields_bytes": replay_lib.transition_bytes(observation.size(env)),
     }
 
 

@@ -15,7 +15,6 @@ _EXPORTS = {
     "TrainConfig": "sourceseek_jax.config",
     "default_config": "sourceseek_jax.config",
     "heat_signal": "sourceseek_jax.sensing",
-    "observation_layout": "sourceseek_jax.env",
     "reward_terms": "sourceseek_jax.reward",
     "seed_config": "sourceseek_jax.config",
     "signal_strength": "sourceseek_jax.sensing",

@@ -16,7 +16,7 @@ def train(argv: list[str] | None = None) -> int:
     """``sourceseek-train``: the training command (``--help`` lists every field)."""
     argv = sys.argv[1:] if argv is None else list(argv)
     hostdevices.configure(hostdevices.devices_from_argv(argv))  # before JAX is imported
-    from sourceseek_jax.cli import main
+    from sourceseek_jax.launch import main
 
     return main(argv)
 

@@ -1,22 +1,9 @@
 """One pure, unbatched drone world: ``reset(key)`` and ``step(state, action)``.
 
-Observation layout (``observation_layout`` returns the slices), with
-H = ``history_length``, A x E the depth ring:
-
-==========================  ===========  =======================================
-slice                       size         content
-==========================  ===========  =======================================
-``signal``                  1            heat signal now
-``signal_history``          H            the H previous signals, newest first
-``action_history``          7 H          one-hot of the last H actions, newest first
-``velocity``                3            drone velocity, world frame, m/s
-``altitude``                1            height above the ground, m
-``depth``                   A E          range to trunk or ground / max range,
-                                         azimuth-major, azimuth 0 along +x;
-                                         per azimuth sector (``depth_mode``)
-==========================  ===========  =======================================
-
-Nothing in it gives away the source position.
+The observation is declared in ``sourceseek_jax.observation`` (its terms, the
+layout and the table in the README); the reward terms in
+``sourceseek_jax.reward``; the actions in ``sourceseek_jax.actions``.
+Nothing in the observation gives away the source position.
 """
 
 from __future__ import annotations
@@ -26,24 +13,21 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from sourceseek_jax.config import NUM_ACTIONS, EnvConfig
+from sourceseek_jax import observation
+from sourceseek_jax import reward as reward_lib
+from sourceseek_jax.actions import DIRECTIONS, NUM_ACTIONS
+from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.forest import Forest, cast_rays, ray_directions, sample_forest, trunk_collision
 from sourceseek_jax.physics import Quadrotor, mjx
-from sourceseek_jax.reward import reward_terms
 from sourceseek_jax.sensing import heat_signal
 
-#: Unit velocity set-point of each action: +x, +y, +z, -x, -y, -z, hover (seed listing 4).
-ACTION_DIRECTIONS = np.array(
-    [[1, 0, 0], [0, 1, 0], [0, 0, 1], [-1, 0, 0], [0, -1, 0], [0, 0, -1], [0, 0, 0]], np.float32
-)
-HOVER = 6
+#: Candidate source positions drawn per reset; the first far enough from the start is used.
 _SOURCE_CANDIDATES = 16
+#: Std of the walking source's heading change per control step, radians.
 _SOURCE_TURN_STD_RAD = 0.5
 
-METRIC_KEYS = (
-    "reward_distance",
-    "reward_goal",
-    "reward_collision",
+#: What ``step`` reports of a world besides its weighted task reward terms (``reward/<name>``).
+OUTCOME_METRICS = (
     "distance_m",
     "clearance_m",
     "signal",
@@ -58,23 +42,6 @@ METRIC_KEYS = (
     "path_length_m",
     "start_distance_m",
 )
-
-
-def observation_layout(config: EnvConfig) -> dict[str, slice]:
-    """Named slices of the observation vector."""
-    sizes = {
-        "signal": 1,
-        "signal_history": config.history_length,
-        "action_history": config.history_length * NUM_ACTIONS,
-        "velocity": 3,
-        "altitude": 1,
-        "depth": config.depth_azimuths * config.depth_elevations,
-    }
-    layout, start = {}, 0
-    for name, size in sizes.items():
-        layout[name] = slice(start, start + size)
-        start += size
-    return layout
 
 
 def clearance(pos: jax.Array, forest: Forest, config: EnvConfig) -> jax.Array:
@@ -110,8 +77,8 @@ class EnvState:
     distance_m: jax.Array  # () drone-source distance in the state ``obs`` describes
     clearance_m: jax.Array  # () free space around the drone there (``clearance``)
     key: jax.Array
-    obs: jax.Array  # (obs_size,)
-    final_obs: jax.Array  # (obs_size,) the observation the step ended in, before any auto-reset
+    obs: jax.Array  # (observation size,)
+    final_obs: jax.Array  # (observation size,) the observation the step ended in, before any auto-reset
     reward: jax.Array
     terminated: jax.Array
     truncated: jax.Array
@@ -129,11 +96,12 @@ class SourceSeekEnv:
         self.config = config
         self.quadrotor = Quadrotor(config)
         self.ray_directions = jnp.asarray(ray_directions(config))
-        self.action_velocities = jnp.asarray(ACTION_DIRECTIONS * config.scaling_factor_mps)
+        self.action_velocities = jnp.asarray(DIRECTIONS * config.scaling_factor_mps)
+        self.metric_names = tuple(map(reward_lib.metric_name, reward_lib.TASK_TERMS)) + OUTCOME_METRICS
 
     @property
     def observation_size(self) -> int:
-        return self.config.obs_size
+        return observation.size(self.config)
 
     @property
     def num_actions(self) -> int:
@@ -146,17 +114,8 @@ class SourceSeekEnv:
         depth = cast_rays(
             pos, self.ray_directions, forest, self.config.depth_max_range_m, half_width, min_pool=mode == "minpool"
         )
-        one_hot = jax.nn.one_hot(action_history, NUM_ACTIONS).reshape(-1)  # -1 gives zeros
-        return jnp.concatenate(
-            [
-                signal[None],
-                signal_history,
-                one_hot,
-                velocity,
-                pos[2:3],
-                depth / self.config.depth_max_range_m,
-            ]
-        ).astype(jnp.float32)
+        readings = observation.Readings(pos, velocity, signal, signal_history, action_history, depth)
+        return observation.observe(self.config, readings)
 
     def _sample_positions(self, key):
         cfg = self.config
@@ -185,7 +144,7 @@ class SourceSeekEnv:
         history = jnp.full((cfg.history_length,), sensed["signal"])
         no_actions = jnp.full((cfg.history_length,), -1, jnp.int32)
         obs = self._observe(start, jnp.zeros(3), sensed["signal"], history, no_actions, forest)
-        metrics = {k: jnp.zeros((), jnp.float32) for k in METRIC_KEYS}
+        metrics = {k: jnp.zeros((), jnp.float32) for k in self.metric_names}
         metrics["distance_m"] = sensed["distance_m"]
         metrics["clearance_m"] = clearance(start, forest, cfg)
         metrics["signal"] = sensed["signal"]
@@ -252,7 +211,7 @@ class SourceSeekEnv:
         collided = (hit_trunk | hit_ground | out_of_arena) & finite
         sensed = heat_signal(pos, source_pos, state.forest, cfg, k_signal)
         reached = (sensed["distance_m"] < cfg.goal_radius_m) & finite
-        terms = reward_terms(sensed["distance_m"], reached, collided, cfg)
+        terms = reward_lib.reward_terms(sensed["distance_m"], reached, collided, cfg)
         reward = jnp.where(finite, terms["total"], 0.0)
         free = clearance(pos, state.forest, cfg)
 
@@ -268,9 +227,7 @@ class SourceSeekEnv:
         terminated = collided | reached
         truncated = ((step_count >= state.max_steps) & ~terminated) | ~finite
         metrics = {
-            "reward_distance": terms["distance"],
-            "reward_goal": terms["goal"],
-            "reward_collision": terms["collision"],
+            **{reward_lib.metric_name(name): terms[name] for name in reward_lib.TASK_TERMS},
             "distance_m": sensed["distance_m"],
             "clearance_m": free,
             "signal": sensed["signal"],

@@ -21,9 +21,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sourceseek_jax.baselines import Policy, baseline_policies
+from sourceseek_jax.agents.baselines import baseline_policies
+from sourceseek_jax.agents.policy import FunctionPolicy, Policy
 from sourceseek_jax.config import EnvConfig
-from sourceseek_jax.env import EnvState, SourceSeekEnv
+from sourceseek_jax.env import SourceSeekEnv
+from sourceseek_jax.files import write_atomic
+
+PROG = "evaluate"
 
 EVAL_DOMAIN = 0x5EED_E7A1 % (2**31)
 SCHEMA_VERSION = 1
@@ -47,39 +51,44 @@ def rollout(env: SourceSeekEnv, policy: Policy, keys: jax.Array, record_path: bo
     max_steps = env.config.max_episode_steps
     states = jax.vmap(env.reset)(keys)
     policy_keys = jax.vmap(lambda k: jax.random.fold_in(k, 1))(keys)
+    memory = jax.vmap(policy.init)(jax.vmap(lambda k: jax.random.fold_in(k, 2))(keys))
 
-    def advance(states, done, t):
+    def keep(done):
+        return lambda new, old: jnp.where(done.reshape(done.shape + (1,) * (new.ndim - 1)), old, new)
+
+    def advance(states, memory, done, t):
         act_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(policy_keys, t)
-        actions = jax.vmap(policy)(states, act_keys)
+        seen = states if policy.privileged else states.obs
+        actions, new_memory = jax.vmap(policy.act)(memory, seen, act_keys)
         stepped = jax.vmap(env.step)(states, actions)
-        keep = lambda new, old: jnp.where(done.reshape(done.shape + (1,) * (new.ndim - 1)), old, new)  # noqa: E731
-        new_states = jax.tree.map(keep, stepped, states)
-        return new_states, done | stepped.terminated | stepped.truncated
+        new_states = jax.tree.map(keep(done), stepped, states)
+        new_memory = jax.tree.map(keep(done), new_memory, memory)
+        return new_states, new_memory, done | stepped.terminated | stepped.truncated
 
     start = {"start_distance_m": jnp.linalg.norm(states.start_pos - states.source_pos, axis=-1)}
     if record_path:
 
         def body(carry, t):
-            states, done = carry
-            states, done_next = advance(states, done, t)
+            states, memory, done = carry
+            states, memory, done_next = advance(states, memory, done, t)
             pos = jnp.where(done[:, None], jnp.nan, states.data.qpos[:, :3])
-            return (states, done_next), pos
+            return (states, memory, done_next), pos
 
         first = states.data.qpos[:, :3]
-        (states, _), positions = jax.lax.scan(body, (states, jnp.zeros(n, bool)), jnp.arange(max_steps))
+        (states, _, _), positions = jax.lax.scan(body, (states, memory, jnp.zeros(n, bool)), jnp.arange(max_steps))
         positions = jnp.concatenate([first[None], positions], axis=0)
     else:
 
         def cond(carry):
-            _, done, t = carry
+            _, _, done, t = carry
             return (t < max_steps) & ~jnp.all(done)
 
         def body(carry):
-            states, done, t = carry
-            states, done = advance(states, done, t)
-            return states, done, t + 1
+            states, memory, done, t = carry
+            states, memory, done = advance(states, memory, done, t)
+            return states, memory, done, t + 1
 
-        states, _, _ = jax.lax.while_loop(cond, body, (states, jnp.zeros(n, bool), jnp.int32(0)))
+        states, _, _, _ = jax.lax.while_loop(cond, body, (states, memory, jnp.zeros(n, bool), jnp.int32(0)))
     m = states.metrics
     outcome = jnp.where(m["success"] > 0, 0, jnp.where(states.terminated, 1, 2))
     out = {
@@ -130,29 +139,45 @@ def summarize(result: dict) -> dict:
     return row
 
 
-def agent_policy(network, params) -> Policy:
-    def policy(state: EnvState, key):
-        return jnp.argmax(network.apply(params, state.obs)).astype(jnp.int32)
-
-    return policy
-
-
 def evaluate_policies(env_config: EnvConfig, policies: dict[str, Policy], episodes: int, eval_seed: int) -> dict:
     """Summaries of every policy on the same held-out worlds.
 
-    One compiled rollout serves every policy: the policy is picked by an index
-    (``lax.switch``), so the world's step, most of the program, compiles once
-    rather than once per policy.
+    Policies whose memories have the same structure share one compiled
+    rollout: the policy is picked by an index (``lax.switch``), so the world's
+    step, most of the program, compiles once per memory structure rather than
+    once per policy.
     """
     env = SourceSeekEnv(env_config)
     keys = eval_keys(eval_seed, episodes)
-    branches = [lambda state, key, p=p: jnp.asarray(p(state, key), jnp.int32) for p in policies.values()]
+    groups: dict = {}
+    for name, policy in policies.items():
+        groups.setdefault(jax.tree.structure(jax.eval_shape(policy.init, keys[0])), []).append(name)
+    rows = {}
+    for names in groups.values():
+        run = jax.jit(
+            lambda keys, index, names=names: rollout(env, _switched([policies[n] for n in names], index), keys)
+        )
+        for i, name in enumerate(names):
+            rows[name] = summarize(jax.device_get(run(keys, jnp.int32(i))))
+    return {name: rows[name] for name in policies}
 
-    @jax.jit
-    def run(keys, index):
-        return rollout(env, lambda state, key: jax.lax.switch(index, branches, state, key), keys)
 
-    return {name: summarize(jax.device_get(run(keys, jnp.int32(i)))) for i, name in enumerate(policies)}
+def _switched(policies: list[Policy], index: jax.Array) -> FunctionPolicy:
+    """One policy that acts as ``policies[index]`` (their memories share one structure)."""
+
+    def act(memory, state, key):
+        def branch(p):
+            def run(memory, state, key):
+                action, memory = p.act(memory, state if p.privileged else state.obs, key)
+                return jnp.asarray(action, jnp.int32), memory
+
+            return run
+
+        return jax.lax.switch(index, [branch(p) for p in policies], memory, state, key)
+
+    return FunctionPolicy(
+        init=lambda key: jax.lax.switch(index, [p.init for p in policies], key), act=act, privileged=True
+    )
 
 
 def format_table(rows: dict) -> str:
@@ -175,27 +200,14 @@ def format_table(rows: dict) -> str:
     return "\n".join(lines)
 
 
-def _load_agent(run_dir: Path, seed_index: int):
-    from sourceseek_jax.checkpoint import Checkpointer
-    from sourceseek_jax.cli import load_run_config
-    from sourceseek_jax.dqn import make_train
-
-    config = load_run_config(run_dir)
-    trainer = make_train(config)
-    ckpt = Checkpointer(run_dir, keep=config.train.keep_checkpoints)
-    epoch, carry = ckpt.restore(trainer.init, trainer.root_key())
-    ckpt.close()
-    params = carry.train.params
-    if config.train.num_seeds > 1:
-        params = jax.tree.map(lambda x: x[seed_index], params)
-    return config, trainer.network, params, epoch
-
-
 def main(argv=None) -> int:
+    from sourceseek_jax.agents.dqn.networks import make_policy
     from sourceseek_jax.checkpoint import CheckpointError
-    from sourceseek_jax.cli import EXIT_USAGE, UsageError, _Parser, add_config_flags, one_line
+    from sourceseek_jax.cli import Parser, add_config_flags
+    from sourceseek_jax.errors import UsageError, report
+    from sourceseek_jax.runs import load_run
 
-    parser = _Parser(prog="python -m sourceseek_jax.evaluate", description=__doc__.splitlines()[0])
+    parser = Parser(prog="python -m sourceseek_jax.evaluate", description=__doc__.splitlines()[0])
     parser.add_argument("--run", required=True, help="run directory with checkpoints")
     parser.add_argument("--episodes", type=int, default=1000, help="held-out worlds per policy (default: 1000)")
     parser.add_argument("--eval-seed", type=int, default=0, help="seed of the held-out worlds (default: 0)")
@@ -212,14 +224,18 @@ def main(argv=None) -> int:
         run_dir = Path(args.run)
         if not (run_dir / "checkpoints").is_dir():
             raise UsageError(f"--run {run_dir}: no checkpoints directory there")
-        config, network, params, epoch = _load_agent(run_dir, args.seed_index)
+        run = load_run(run_dir)
+        if not 0 <= args.seed_index < run.config.train.num_seeds:
+            raise UsageError(
+                f"--seed-index must be 0 to {run.config.train.num_seeds - 1} for this run, got {args.seed_index}"
+            )
         overrides = {k.split(".", 1)[1]: v for k, v in vars(args).items() if k.startswith("env.")}
-        env_config = dataclasses.replace(config.env, **overrides)
+        env_config = dataclasses.replace(run.config.env, **overrides)
     except (UsageError, ValueError, CheckpointError) as err:
-        print(f"evaluate: error: {one_line(err)}", file=sys.stderr)
-        return EXIT_USAGE
+        return report(PROG, err)
 
-    policies = {"agent": agent_policy(network, params)}
+    epoch = run.epoch
+    policies = {"agent": make_policy(run.trainer.network, run.params(args.seed_index))}
     if not args.no_baselines:
         policies.update(baseline_policies(env_config))
     rows = evaluate_policies(env_config, policies, args.episodes, args.eval_seed)
@@ -227,7 +243,7 @@ def main(argv=None) -> int:
         f"run {run_dir}, checkpoint after epoch {epoch}, {args.episodes} held-out worlds (eval seed {args.eval_seed})"
     )
     print(format_table(rows))
-    report = {
+    summary = {
         "schema_version": SCHEMA_VERSION,
         "run": str(run_dir),
         "checkpoint_epoch": epoch,
@@ -246,7 +262,7 @@ def main(argv=None) -> int:
             for name, p in policies.items()
         }
         worlds = jax.device_get(jax.vmap(env.reset)(keys))
-        report["plots"] = [str(plot_trajectories(env_config, worlds, paths, run_dir / "trajectories.png"))]
+        summary["plots"] = [str(plot_trajectories(env_config, worlds, paths, run_dir / "trajectories.png"))]
         sweep = {}
         for trees in (0, 20, 40, 80):
             cfg_t = dataclasses.replace(env_config, num_trees=trees)
@@ -255,12 +271,9 @@ def main(argv=None) -> int:
                 sweep_policies.update(baseline_policies(cfg_t))
             rows_t = evaluate_policies(cfg_t, sweep_policies, args.sweep_episodes, args.eval_seed)
             sweep[trees] = {k: v["success_rate"] for k, v in rows_t.items()}
-        report["success_vs_trees"] = sweep
-        report["plots"].append(str(plot_success_vs_trees(sweep, run_dir / "success_vs_trees.png")))
-    out = run_dir / "eval.json"
-    tmp = out.with_name("eval.json.tmp")
-    tmp.write_text(json.dumps(report, indent=2) + "\n")
-    tmp.replace(out)
+        summary["success_vs_trees"] = sweep
+        summary["plots"].append(str(plot_success_vs_trees(sweep, run_dir / "success_vs_trees.png")))
+    out = write_atomic(run_dir / "eval.json", json.dumps(summary, indent=2) + "\n")
     print(f"wrote {out}")
     return 0
 

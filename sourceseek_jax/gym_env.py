@@ -12,13 +12,13 @@ Importing this module registers the id (it needs the optional ``gym`` extra,
 
 or, without the import, ``gymnasium.make("sourceseek_jax.gym_env:SourceSeek-v0")``.
 Keyword arguments are ``EnvConfig`` fields.  Observations are float32 vectors
-laid out as ``env.observation_layout``; actions are the seven velocity
+laid out as ``observation.layout``; actions are the seven velocity
 set-points.  An episode ends in the env itself (goal, collision, or its
 horizon), so no ``TimeLimit`` is added.  The vector env resets a finished
 world in the same step (``AutoresetMode.SAME_STEP``): the last observation of
 the ended episode is in ``info["final_obs"]``, flagged by ``info["_final_obs"]``.
 Every step crosses from NumPy to JAX and back; for training, the jitted loop
-in ``sourceseek_jax.dqn`` is the fast path.
+in ``sourceseek_jax.agents.dqn.train`` is the fast path.
 """
 
 from __future__ import annotations
@@ -31,7 +31,9 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
-from sourceseek_jax.config import NUM_ACTIONS, EnvConfig
+from sourceseek_jax import observation
+from sourceseek_jax.actions import NUM_ACTIONS
+from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.env import SourceSeekEnv
 from sourceseek_jax.wrappers import AutoResetVecEnv
 
@@ -49,7 +51,7 @@ def _config(num_envs: int, overrides: dict) -> EnvConfig:
 
 
 def _obs_space(config: EnvConfig) -> spaces.Box:
-    return spaces.Box(-np.inf, np.inf, shape=(config.obs_size,), dtype=np.float32)
+    return spaces.Box(-np.inf, np.inf, shape=(observation.size(config),), dtype=np.float32)
 
 
 def _seed_key(np_random: np.random.Generator) -> jax.Array:
@@ -99,7 +101,9 @@ class SourceSeekVectorEnv(VectorEnv):
         self._step = jax.jit(self._vec.step)
         self.single_observation_space = _obs_space(self.config)
         self.single_action_space = spaces.Discrete(NUM_ACTIONS)
-        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(num_envs, self.config.obs_size), dtype=np.float32)
+        self.observation_space = spaces.Box(
+            -np.inf, np.inf, shape=(num_envs, observation.size(self.config)), dtype=np.float32
+        )
         self.action_space = spaces.MultiDiscrete(np.full(num_envs, NUM_ACTIONS))
         self._state = None
 

@@ -50,6 +50,10 @@ def configure(num_devices: int | None = None) -> int | None:
     n = num_devices or cpu_cores()
     if n <= 1:
         return None
-    extra = f"{_COUNT_FLAG}={n} --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
-    os.environ["XLA_FLAGS"] = f"{flags} {extra}".strip()
+    os.environ["XLA_FLAGS"] = f"{flags} {xla_flags(n)}".strip()
     return n
+
+
+def xla_flags(num_devices: int) -> str:
+    """``XLA_FLAGS`` for ``num_devices`` single-threaded host devices (one per core)."""
+    return f"{_COUNT_FLAG}={num_devices} --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"

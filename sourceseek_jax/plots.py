@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sourceseek_jax.files import write_atomic
+
 
 def plot_training(rows: list[dict], run_dir: Path) -> list[Path]:
     """Writes return.png, loss.png and success.png into ``run_dir``."""
@@ -33,23 +35,17 @@ def plot_training(rows: list[dict], run_dir: Path) -> list[Path]:
         if y.shape[1] > 1:
             ax.legend(fontsize=7)
         fig.tight_layout()
-        path = run_dir / name
-        tmp = path.with_name(path.stem + ".tmp.png")
-        fig.savefig(tmp)
-        plt.close(fig)
-        tmp.replace(path)
-        out.append(path)
+        out.append(_save(fig, run_dir / name))
     return out
 
 
 def _save(fig, path: Path) -> Path:
     import matplotlib.pyplot as plt
 
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(path)
-    return path
+    try:
+        return write_atomic(path, fig.savefig)
+    finally:
+        plt.close(fig)
 
 
 def plot_trajectories(env_config, worlds, paths: dict, path: Path) -> Path:

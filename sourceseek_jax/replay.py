@@ -65,6 +65,11 @@ def init(rows: int, num_worlds: int, obs_size: int) -> ReplayState:
     )
 
 
+def transition_bytes(obs_size: int) -> int:
+    """Bytes of one transition stored with its observation once: observation, action, reward, two flags."""
+    return obs_size * 4 + 1 + 4 + 1 + 1
+
+
 def bytes_per_transition(state: ReplayState) -> float:
     """Bytes of the buffer arrays divided by the transitions it holds."""
     rows, worlds = state.action.shape

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from sourceseek_jax.env import EnvState
+from sourceseek_jax.files import write_atomic
 
 
 def world_mjcf(state: EnvState, scene_path: str | os.PathLike) -> str:
@@ -79,8 +80,4 @@ def world_mjcf(state: EnvState, scene_path: str | os.PathLike) -> str:
 
 def write_world_mjcf(state: EnvState, scene_path: str | os.PathLike, out_path: str | os.PathLike) -> Path:
     """Writes ``world_mjcf`` to ``out_path`` atomically and returns the path."""
-    out = Path(out_path)
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.write_text(world_mjcf(state, scene_path))
-    tmp.replace(out)
-    return out
+    return write_atomic(out_path, world_mjcf(state, scene_path))

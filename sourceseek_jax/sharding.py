@@ -22,8 +22,7 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from sourceseek_jax import replay as replay_lib
-
-WORLDS = "worlds"
+from sourceseek_jax.wrappers import WORLDS
 
 
 class ShardingError(ValueError):

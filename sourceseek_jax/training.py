@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 import time
 from pathlib import Path
 
@@ -12,12 +11,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sourceseek_jax import distributed
+from sourceseek_jax import distributed, observation
 from sourceseek_jax import replay as replay_lib
+from sourceseek_jax.agents.dqn.train import Trainer, make_train
 from sourceseek_jax.checkpoint import Checkpointer, CheckpointError
-from sourceseek_jax.cli import one_line
 from sourceseek_jax.config import Config
-from sourceseek_jax.dqn import Trainer, make_train
+from sourceseek_jax.errors import report
+
+PROG = "train.py"
 
 #: Fields of metrics.jsonl that measure wall-clock time; the only ones that
 #: differ between two runs of the same config and seed on the same machine.
@@ -86,63 +87,98 @@ def run_training(config: Config, run_dir: Path, resume: bool, progress: bool, in
     process 0 prints progress and writes metrics and plots, and a Ctrl-C on
     any process stops all of them after the same epoch.
     """
-    from tqdm import tqdm
-
     from sourceseek_jax.plots import plot_training
 
-    cfg = config.train
     primary = distributed.is_primary()
     say = print if primary else (lambda *a, **k: None)
     say(f"run directory: {run_dir}")
     trainer = make_train(config, mesh)
-    if mesh is not None:
-        processes = distributed.process_count()
-        where = f" in {processes} processes" if processes > 1 else ""
-        say(
-            f"devices: {mesh.size} x {mesh.devices.flat[0].platform}{where}, "
-            f"{config.env.num_envs // mesh.size} worlds each"
-        )
-    checkpointer = Checkpointer(run_dir, keep=cfg.keep_checkpoints)
-    key = trainer.root_key()
-    if resume:
-        try:
-            start_epoch, carry = checkpointer.restore(trainer.init, key)
-            carry = trainer.place(carry)
-        except CheckpointError as err:
-            print(f"train.py: error: {one_line(err)}", file=sys.stderr)
-            return 2
-        say(f"resumed from epoch {start_epoch} of {cfg.epochs}")
-    else:
-        start_epoch, carry = 0, trainer.init_placed(key)
+    _say_devices(config, mesh, say)
+    checkpointer = Checkpointer(run_dir, keep=config.train.keep_checkpoints)
+    try:
+        start_epoch, carry = _start(trainer, checkpointer, resume, say)
+    except CheckpointError as err:
+        checkpointer.close()
+        return report(PROG, err)
     log_path = run_dir / "metrics.jsonl"
-    if primary:
+    if primary:  # the log of a resumed run continues after the checkpoint's epoch
         rows = read_metrics(log_path, upto_epoch=start_epoch)
         log_path.write_text("".join(json.dumps(r) + "\n" for r in rows))
-
-    replay0 = carry.replay if cfg.num_seeds == 1 else jax.tree.map(lambda x: x[0], carry.replay)
-    obs_bytes = config.env.obs_size * 4
-    per_transition = replay_lib.bytes_per_transition(replay0)
-    say(
-        f"replay: {cfg.replay_capacity} transitions, {per_transition:.1f} bytes each "
-        f"({per_transition / (obs_bytes + 1 + 4 + 2):.3f} x one observation + action, reward, flags)"
-    )
+    _say_replay(config, carry, say)
     started = time.perf_counter()
     epoch_fn = trainer.compile_epoch(carry)
     say(f"compiled one epoch in {time.perf_counter() - started:.1f} s")
+    epoch, diverged, last_good = _loop(
+        trainer, epoch_fn, carry, start_epoch, checkpointer, log_path, interrupt, progress and primary
+    )
+    if not primary:
+        return EXIT_NONFINITE if diverged else 0
+    plot_training(read_metrics(log_path), run_dir)
+    cfg = config.train
+    if diverged:
+        kept = f"the last good checkpoint, epoch {last_good}, is kept" if last_good is not None else "none was saved"
+        report(
+            PROG,
+            f"the loss or the parameters became non-finite in epoch {epoch + 1}; "
+            f"training stopped and {kept} in {run_dir} (lower learning_rate or reward_scale)",
+        )
+        return EXIT_NONFINITE
+    if epoch < cfg.epochs:
+        print(f"stopped after epoch {epoch} of {cfg.epochs}; continue with: python train.py --resume {run_dir}")
+    else:
+        print(f"done: {epoch} epochs; evaluate with: python -m sourceseek_jax.evaluate --run {run_dir}")
+    return 0
 
-    show = progress and primary
-    bar = tqdm(total=cfg.epochs, initial=start_epoch, disable=not show, unit="epoch", dynamic_ncols=True)
-    epoch = start_epoch
-    diverged, last_good = False, None
+
+def _say_devices(config: Config, mesh, say) -> None:
+    if mesh is None:
+        return
+    processes = distributed.process_count()
+    where = f" in {processes} processes" if processes > 1 else ""
+    say(
+        f"devices: {mesh.size} x {mesh.devices.flat[0].platform}{where}, {config.env.num_envs // mesh.size} worlds each"
+    )
+
+
+def _start(trainer: Trainer, checkpointer: Checkpointer, resume: bool, say):
+    """(completed epochs, carry): the newest intact checkpoint on resume, else a fresh start."""
+    key = trainer.root_key()
+    if not resume:
+        return 0, trainer.init_placed(key)
+    start_epoch, carry = checkpointer.restore(trainer.init, key)
+    say(f"resumed from epoch {start_epoch} of {trainer.config.train.epochs}")
+    return start_epoch, trainer.place(carry)
+
+
+def _say_replay(config: Config, carry, say) -> None:
+    replay0 = carry.replay if config.train.num_seeds == 1 else jax.tree.map(lambda x: x[0], carry.replay)
+    per_transition = replay_lib.bytes_per_transition(replay0)
+    once = replay_lib.transition_bytes(observation.size(config.env))
+    say(
+        f"replay: {config.train.replay_capacity} transitions, {per_transition:.1f} bytes each "
+        f"({per_transition / once:.3f} x one observation + action, reward, flags)"
+    )
+
+
+def _loop(trainer: Trainer, epoch_fn, carry, epoch: int, checkpointer, log_path: Path, interrupt, show: bool):
+    """Runs epochs until the last, a Ctrl-C or a non-finite learner; returns (epoch, diverged, last good epoch).
+
+    Logs each epoch to ``log_path`` (process 0 only) and checkpoints every
+    ``checkpoint_every_epochs``, at the end and on a Ctrl-C.  A non-finite
+    epoch is neither logged nor saved.
+    """
+    from tqdm import tqdm
+
+    cfg = trainer.config.train
+    bar = tqdm(total=cfg.epochs, initial=epoch, disable=not show, unit="epoch", dynamic_ncols=True)
     try:
-        with log_path.open("a") if primary else open(os.devnull, "a") as log:  # process 0 alone logs
+        with log_path.open("a") if distributed.is_primary() else open(os.devnull, "a") as log:
             while epoch < cfg.epochs:
                 t0 = time.perf_counter()
                 carry, metrics = epoch_fn(carry)
                 metrics = jax.device_get(metrics)
                 if not learner_finite(carry, metrics):
-                    diverged, last_good = True, checkpointer.latest_epoch()  # this epoch is neither logged nor saved
-                    break
+                    return epoch, True, checkpointer.latest_epoch()
                 epoch += 1
                 record = epoch_record(trainer, epoch, metrics, time.perf_counter() - t0)
                 log.write(json.dumps(record) + "\n")
@@ -163,22 +199,7 @@ def run_training(config: Config, run_dir: Path, resume: bool, progress: bool, in
     finally:
         bar.close()
         checkpointer.close()
-    if not primary:
-        return EXIT_NONFINITE if diverged else 0
-    plot_training(read_metrics(log_path), run_dir)
-    if diverged:
-        kept = f"the last good checkpoint, epoch {last_good}, is kept" if last_good is not None else "none was saved"
-        print(
-            f"train.py: error: the loss or the parameters became non-finite in epoch {epoch + 1}; "
-            f"training stopped and {kept} in {run_dir} (lower learning_rate or reward_scale)",
-            file=sys.stderr,
-        )
-        return EXIT_NONFINITE
-    if epoch < cfg.epochs:
-        print(f"stopped after epoch {epoch} of {cfg.epochs}; continue with: python train.py --resume {run_dir}")
-    else:
-        print(f"done: {epoch} epochs; evaluate with: python -m sourceseek_jax.evaluate --run {run_dir}")
-    return 0
+    return epoch, False, None
 
 
 def _short(x) -> str:

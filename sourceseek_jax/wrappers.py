@@ -14,7 +14,9 @@ from jax.sharding import Mesh
 from jax.sharding import PartitionSpec as P
 
 from sourceseek_jax.env import EnvState, SourceSeekEnv
-from sourceseek_jax.sharding import WORLDS
+
+#: Name of the mesh axis the worlds are split over.
+WORLDS = "worlds"
 
 
 class AutoResetVecEnv:

@@ -30,6 +30,34 @@ def pytest_unconfigure(config):
         shutil.rmtree(os.environ["JAX_COMPILATION_CACHE_DIR"], ignore_errors=True)
 
 
+#: Test files by how long they take on 2 cores (slowest first; the rest follow in name
+#: order).  ``make test`` has pytest-xdist hand out whole files in collection order
+#: (``--dist loadfile --no-loadscope-reorder``): starting with the long ones keeps both
+#: workers busy to the end instead of leaving one to finish a long file alone.
+SLOW_FILES = (
+    "test_training.py",
+    "test_distributed.py",
+    "test_sharding.py",
+    "test_evaluate.py",
+    "test_reliability.py",
+    "test_wrappers.py",
+    "test_cli.py",
+    "test_gym_env.py",
+    "test_replay.py",
+    "test_env.py",
+    "test_readme.py",
+    "test_dqn_train.py",
+)
+
+
+def pytest_collection_modifyitems(session, config, items):
+    def rank(item):
+        name = item.path.name
+        return SLOW_FILES.index(name) if name in SLOW_FILES else len(SLOW_FILES)
+
+    items.sort(key=rank)  # stable: the order within a file, and among the rest, is kept
+
+
 # Run each pure function both as plain Python-on-JAX and compiled.
 JIT_VARIANTS = pytest.mark.parametrize("variant", [lambda f: f, jax.jit], ids=["eager", "jit"])
 
@@ -67,6 +95,10 @@ TINY_ARGV = [
 ]  # fmt: skip
 
 
+#: The shared tiny run (``tiny_run``): 4 epochs, checkpoints after epochs 2 and 4.
+TINY_RUN_ARGV = TINY_ARGV + ["--epochs", "4", "--checkpoint-every-epochs", "2"]
+
+
 def tiny_config(**train):
     """``TINY_ARGV`` as a ``Config``, with some ``TrainConfig`` fields replaced."""
     import dataclasses
@@ -81,11 +113,11 @@ def tiny_config(**train):
 def tiny_run(tmp_path_factory):
     """The tiny run trained once (per xdist worker) through the CLI: 4 epochs on two
     devices, checkpoints after epochs 2 and 4.  Shared: copy it before changing it."""
-    from sourceseek_jax import cli
+    from sourceseek_jax import launch
 
     root = tmp_path_factory.mktemp("runs")
-    argv = TINY_ARGV + ["--epochs", "4", "--checkpoint-every-epochs", "2", "--runs-dir", str(root)]
-    assert cli.main(argv + ["--run-name", "tiny"]) == 0
+    argv = TINY_RUN_ARGV + ["--runs-dir", str(root)]
+    assert launch.main(argv + ["--run-name", "tiny"]) == 0
     return root / "tiny"
 
 
@@ -93,11 +125,30 @@ def extend_run(run_dir, more_epochs: int):
     """Lets ``--resume run_dir`` train ``more_epochs`` epochs past its config's; returns that config."""
     import dataclasses
 
-    from sourceseek_jax import cli
+    from sourceseek_jax import runs
 
-    config = cli.load_run_config(run_dir)
+    config = runs.load_run_config(run_dir)
     longer = dataclasses.replace(
         config, train=dataclasses.replace(config.train, epochs=config.train.epochs + more_epochs)
     )
-    (run_dir / "config.json").write_text(cli.json.dumps(cli.config_to_dict(longer)))
+    runs.write_config(run_dir, longer)
     return longer
+
+
+@pytest.fixture(scope="session")
+def small():
+    """A small learner: (config, network, params) on 8 worlds, hard target copies every 3 updates."""
+    from sourceseek_jax import observation
+    from sourceseek_jax.agents.dqn.networks import make_network
+    from sourceseek_jax.config import Config, TrainConfig
+
+    cfg = Config(env=EnvConfig(num_envs=8), train=TrainConfig(batch_size=16, target_update_period=3, target_tau=1.0))
+    net = make_network(cfg)
+    obs = jnp.zeros((1, observation.size(cfg.env))).at[:, 0].set(0.5)
+    params = net.init(jax.random.key(0), obs)
+    return cfg, net, params
+
+
+@pytest.fixture(scope="session")
+def reset(env):
+    return jax.jit(env.reset)  # compiled once: a reset run op by op costs seconds

@@ -10,9 +10,8 @@ import jax
 import numpy as np
 import pytest
 
-from sourceseek_jax import cli, distributed, sharding
-from sourceseek_jax.checkpoint import Checkpointer
-from sourceseek_jax.dqn import make_train
+from sourceseek_jax import distributed, launch, runs, sharding
+from sourceseek_jax.agents.dqn.train import make_train
 from sourceseek_jax.training import read_metrics
 
 from .conftest import TINY_ARGV
@@ -58,7 +57,7 @@ def test_a_bad_group_names_the_flag_and_what_is_allowed(coordinator, n, i, flag,
 
 def test_the_cli_refuses_a_bad_group_with_exit_2_and_no_run_dir(tmp_path, capsys):
     argv = ["--runs-dir", str(tmp_path / "runs"), "--num-processes", "2", "--process-id", "5", "--coordinator", "h:1"]
-    assert cli.main(argv) == cli.EXIT_USAGE
+    assert launch.main(argv) == launch.EXIT_USAGE
     err = capsys.readouterr().err.strip()
     assert err.startswith("train.py: error: --process-id") and "\n" not in err
     assert not (tmp_path / "runs").exists()
@@ -100,14 +99,15 @@ def test_two_processes_on_loopback_train_and_their_checkpoint_restores_in_one_pr
     assert [r["epoch"] for r in read_metrics(run_dir / "metrics.jsonl")] == [1, 2]  # written once, by process 0
 
     # The same run in this one process, its worlds on two devices: the same program.
-    config = cli.load_run_config(run_dir)
+    config = runs.load_run_config(run_dir)
     trainer = make_train(config, sharding.make_mesh(2))
     carry = trainer.init_placed(trainer.root_key())
     epoch = trainer.compile_epoch(carry)
     for _ in range(2):
         carry, _ = epoch(carry)
-    step, restored = Checkpointer(run_dir).restore(trainer.init, trainer.root_key())
-    assert step == 2
+    loaded = runs.load_run(run_dir)
+    restored = loaded.carry
+    assert loaded.epoch == 2
     np.testing.assert_array_equal(np.asarray(restored.replay.action), np.asarray(carry.replay.action))
     np.testing.assert_array_equal(np.asarray(restored.replay.last), np.asarray(carry.replay.last))
     np.testing.assert_allclose(np.asarray(restored.env.obs), np.asarray(carry.env.obs), rtol=1e-5, atol=1e-5)

@@ -1,3 +1,5 @@
+"""evaluate: held-out worlds, rollouts, the table and eval.json, and the baselines on trivial worlds."""
+
 import json
 import shutil
 
@@ -6,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sourceseek_jax.baselines import baseline_policies
+from sourceseek_jax.agents.baselines import baseline_policies
 from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.env import SourceSeekEnv
 from sourceseek_jax.evaluate import eval_keys, rollout, summarize, wilson_interval
@@ -72,19 +74,22 @@ def test_baselines_solve_a_trivial_world(name, least):
 
 
 def _fly(env, policy, states):
-    done = jnp.zeros(states.obs.shape[0], bool)
-    success = jnp.zeros(states.obs.shape[0])
+    """Success of each of ``states``' worlds flown by ``policy`` (memory kept across steps)."""
+    n = states.obs.shape[0]
+    done, success = jnp.zeros(n, bool), jnp.zeros(n)
+    memory = jax.vmap(policy.init)(jax.random.split(jax.random.key(99), n))
 
     def body(carry, t):
-        states, done, success = carry
-        keys = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(jax.random.key(t), jnp.arange(done.shape[0]))
-        stepped = jax.vmap(env.step)(states, jax.vmap(policy)(states, keys))
+        states, memory, done, success = carry
+        keys = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(jax.random.key(t), jnp.arange(n))
+        actions, memory = jax.vmap(policy.act)(memory, states if policy.privileged else states.obs, keys)
+        stepped = jax.vmap(env.step)(states, actions)
         success = jnp.where(done, success, stepped.metrics["success"])
         done = done | stepped.terminated | stepped.truncated
-        return (stepped, done, success), None
+        return (stepped, memory, done, success), None
 
     steps = env.config.max_episode_steps
-    (_, _, success), _ = jax.lax.scan(body, (states, done, success), jnp.arange(steps))
+    (_, _, _, success), _ = jax.lax.scan(body, (states, memory, done, success), jnp.arange(steps))
     return success
 
 
@@ -107,8 +112,8 @@ def test_rollout_outcomes_are_consistent():
 
 
 def test_evaluation_keys_never_overlap_training_keys():
+    from sourceseek_jax.agents.dqn.train import make_train
     from sourceseek_jax.config import Config, TrainConfig
-    from sourceseek_jax.dqn import make_train
     from sourceseek_jax.wrappers import AutoResetVecEnv
 
     evaluation = {tuple(k) for s in range(4) for k in np.asarray(jax.random.key_data(eval_keys(s, 256)))}
@@ -168,7 +173,7 @@ def test_eval_json_schema(tiny_run, tmp_path):
 
 
 def test_a_checkpoint_of_another_layout_is_one_line_and_exit_2(tmp_path, capsys, monkeypatch):
-    from sourceseek_jax import evaluate
+    from sourceseek_jax import evaluate, runs
     from sourceseek_jax.checkpoint import Checkpointer, CheckpointError
 
     # Written with two leaves, read back as three (a state that gained a field).
@@ -182,10 +187,10 @@ def test_a_checkpoint_of_another_layout_is_one_line_and_exit_2(tmp_path, capsys,
     # evaluate turns it into one line and exit 2, writing nothing.
     (tmp_path / "r" / "checkpoints").mkdir(exist_ok=True)
 
-    def refuse(run_dir, seed_index):
+    def refuse(run_dir, *args, **kwargs):
         raise CheckpointError(message)
 
-    monkeypatch.setattr(evaluate, "_load_agent", refuse)
+    monkeypatch.setattr(runs, "load_run", refuse)
     capsys.readouterr()  # the restore's own warning above
     assert evaluate.main(["--run", str(tmp_path / "r"), "--no-baselines"]) == 2
     lines = capsys.readouterr().err.strip().splitlines()

@@ -1,3 +1,5 @@
+"""forest: trunk placement, depth rays and trunk collisions."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np

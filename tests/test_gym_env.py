@@ -9,7 +9,7 @@ gymnasium = pytest.importorskip("gymnasium")
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 import sourceseek_jax.gym_env  # noqa: E402, F401  (registers SourceSeek-v0)
-from sourceseek_jax.config import NUM_ACTIONS  # noqa: E402
+from sourceseek_jax.actions import NUM_ACTIONS  # noqa: E402
 
 SMALL = {"num_trees": 10}
 

@@ -1,3 +1,5 @@
+"""replay: the ring buffer against a brute-force reference, across seams and wrap-around."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np

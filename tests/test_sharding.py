@@ -8,9 +8,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sourceseek_jax import cli, replay, sharding
-from sourceseek_jax.checkpoint import Checkpointer
-from sourceseek_jax.dqn import make_train
+from sourceseek_jax import launch, replay, runs, sharding
+from sourceseek_jax.agents.dqn.train import make_train
 
 from .conftest import TINY_ARGV, extend_run, tiny_config
 
@@ -91,7 +90,7 @@ TINY = TINY_ARGV + ["--epochs", "2", "--checkpoint-every-epochs", "1"]
     ("extra", "field"), [(["--devices", "3"], "--devices"), (["--devices", "2", "--num-envs", "15"], "num_envs")]
 )
 def test_cli_refuses_device_counts_that_do_not_fit(tmp_path, capsys, extra, field):
-    assert cli.main(TINY + ["--runs-dir", str(tmp_path), "--run-name", "bad"] + extra) == 2
+    assert launch.main(TINY + ["--runs-dir", str(tmp_path), "--run-name", "bad"] + extra) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and field in err
     assert not (tmp_path / "bad").exists()
@@ -100,13 +99,15 @@ def test_cli_refuses_device_counts_that_do_not_fit(tmp_path, capsys, extra, fiel
 def test_checkpoint_from_two_devices_resumes_on_one(tiny_run, tmp_path):
     run_dir = tmp_path / "r"
     shutil.copytree(tiny_run, run_dir)  # trained by the CLI on both devices (16 worlds split)
-    config = cli.load_run_config(run_dir)
-    assert cli.device_mesh(config, None).size == 2
+    config = runs.load_run_config(run_dir)
+    assert launch.device_mesh(config, None).size == 2
     longer = extend_run(run_dir, 1)  # the same run continued for another epoch, on one device
-    assert cli.main(["--resume", str(run_dir), "--devices", "1", "--no-progress"]) == 0
-    trainer = make_train(longer)
-    ckpt = Checkpointer(run_dir)
-    epoch, carry = ckpt.restore(trainer.init, trainer.root_key())
-    ckpt.close()
-    assert epoch == longer.train.epochs and int(carry.iteration) == epoch * config.train.iterations_per_epoch
+    assert launch.main(["--resume", str(run_dir), "--devices", "1", "--no-progress"]) == 0
+    run = runs.load_run(run_dir)
+    epoch, carry = run.epoch, run.carry
+    assert (
+        run.config == longer
+        and epoch == longer.train.epochs
+        and int(carry.iteration) == epoch * config.train.iterations_per_epoch
+    )
     assert all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree.leaves(carry.train.params))

@@ -1,21 +1,22 @@
-"""Small end-to-end runs: learning on an easy world, seeds, resume, determinism, the CLI."""
+"""Small end-to-end runs: learning on an easy world, seeds, resume, determinism, numeric faults."""
 
 import json
+import shutil
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sourceseek_jax import cli
+from sourceseek_jax import cli, launch, runs
+from sourceseek_jax.agents.dqn.networks import make_policy
+from sourceseek_jax.agents.dqn.train import make_train
 from sourceseek_jax.checkpoint import Checkpointer, trees_equal
 from sourceseek_jax.config import Config, EnvConfig, TrainConfig
-from sourceseek_jax.dqn import make_train
-from sourceseek_jax.evaluate import agent_policy, evaluate_policies
-from sourceseek_jax.training import TIMING_FIELDS, read_metrics, run_training
+from sourceseek_jax.evaluate import evaluate_policies
+from sourceseek_jax.training import EXIT_NONFINITE, TIMING_FIELDS, read_metrics, run_training
 
-from .conftest import TINY_ARGV, tiny_config
-
-TINY = TINY_ARGV + ["--epochs", "4", "--checkpoint-every-epochs", "2"]
+from .conftest import TINY_ARGV, TINY_RUN_ARGV, extend_run, tiny_config
 
 
 class _StopAfter:
@@ -29,24 +30,15 @@ class _StopAfter:
         return self.path.is_file() and len(self.path.read_text().splitlines()) >= self.epochs
 
 
-def _final_params(run_dir):
-    config = cli.load_run_config(run_dir)
-    trainer = make_train(config)
-    ckpt = Checkpointer(run_dir)
-    epoch, carry = ckpt.restore(trainer.init, trainer.root_key())
-    ckpt.close()
-    return epoch, carry
+def _final_state(run_dir):
+    run = runs.load_run(run_dir)
+    return run.epoch, run.carry
 
 
-@pytest.fixture(scope="module")
-def full_run(tiny_run):
-    return tiny_run  # conftest.py: TINY through the CLI
-
-
-def test_run_directory_contents(full_run):
+def test_run_directory_contents(tiny_run):
     for name in ("config.json", "metrics.jsonl", "return.png", "loss.png", "success.png"):
-        assert (full_run / name).is_file(), name
-    rows = read_metrics(full_run / "metrics.jsonl")
+        assert (tiny_run / name).is_file(), name
+    rows = read_metrics(tiny_run / "metrics.jsonl")
     assert [r["epoch"] for r in rows] == [1, 2, 3, 4]
     for key in (
         "env_steps",
@@ -61,23 +53,23 @@ def test_run_directory_contents(full_run):
         "env_steps_per_s",
     ):
         assert key in rows[-1]
-    cfg = cli.load_run_config(full_run)
+    cfg = runs.load_run_config(tiny_run)
     assert rows[-1]["env_steps"] == 4 * cfg.train.iterations_per_epoch * cfg.env.num_envs
-    assert Checkpointer(full_run).latest_epoch() == 4
+    assert Checkpointer(tiny_run).latest_epoch() == 4
 
 
-def test_interrupted_and_resumed_run_matches_bit_for_bit(full_run, tmp_path):
-    config, args = cli.parse_args(TINY + ["--runs-dir", str(tmp_path), "--run-name", "cut"])
-    run_dir = cli.prepare_run_dir(config, args)
-    mesh = cli.device_mesh(config, None)  # the devices cli.main picks
+def test_interrupted_and_resumed_run_matches_bit_for_bit(tiny_run, tmp_path):
+    config, args = cli.parse_args(TINY_RUN_ARGV + ["--runs-dir", str(tmp_path), "--run-name", "cut"])
+    run_dir = runs.prepare_run_dir(config, args)
+    mesh = launch.device_mesh(config, None)  # the devices launch.main picks
     stop = _StopAfter(run_dir, 1)
     assert run_training(config, run_dir, resume=False, progress=False, interrupt=stop, mesh=mesh) == 0
     assert Checkpointer(run_dir).latest_epoch() == 1  # the interrupt saved a checkpoint first
     # Metrics written after the last checkpoint (as after a kill -9) are dropped on resume.
     with (run_dir / "metrics.jsonl").open("a") as f:
         f.write(json.dumps({"epoch": 2, "stale": True}) + "\n")
-    assert cli.main(["--resume", str(run_dir), "--no-progress"]) == 0
-    (e1, a), (e2, b) = _final_params(full_run), _final_params(run_dir)
+    assert launch.main(["--resume", str(run_dir), "--no-progress"]) == 0
+    (e1, a), (e2, b) = _final_state(tiny_run), _final_state(run_dir)
     assert e1 == e2 == 4
     assert trees_equal(a.train.params, b.train.params)
     assert trees_equal(a, b)  # replay, worlds, keys and counters too
@@ -85,12 +77,12 @@ def test_interrupted_and_resumed_run_matches_bit_for_bit(full_run, tmp_path):
     def strip(rows):
         return [{k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in rows]
 
-    assert strip(read_metrics(full_run / "metrics.jsonl")) == strip(read_metrics(run_dir / "metrics.jsonl"))
+    assert strip(read_metrics(tiny_run / "metrics.jsonl")) == strip(read_metrics(run_dir / "metrics.jsonl"))
 
 
-def test_same_config_and_seed_give_identical_metrics(full_run, tmp_path):
-    assert cli.main(TINY + ["--runs-dir", str(tmp_path), "--run-name", "again"]) == 0
-    a = read_metrics(full_run / "metrics.jsonl")
+def test_same_config_and_seed_give_identical_metrics(tiny_run, tmp_path):
+    assert launch.main(TINY_RUN_ARGV + ["--runs-dir", str(tmp_path), "--run-name", "again"]) == 0
+    a = read_metrics(tiny_run / "metrics.jsonl")
     b = read_metrics(tmp_path / "again" / "metrics.jsonl")
     assert [{k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in a] == [
         {k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in b
@@ -138,55 +130,41 @@ EASY = Config(
 def test_learns_an_easy_world_to_at_least_95_percent():
     trainer = make_train(EASY)
     carry, _ = jax.jit(trainer.train)(trainer.root_key())
-    rows = evaluate_policies(EASY.env, {"agent": agent_policy(trainer.network, carry.train.params)}, 200, 0)
+    rows = evaluate_policies(EASY.env, {"agent": make_policy(trainer.network, carry.train.params)}, 200, 0)
     assert rows["agent"]["success_rate"] >= 0.95, rows["agent"]
 
 
-# Command line -------------------------------------------------------------------
-@pytest.mark.parametrize(
-    "argv,needle",
-    [
-        (["--num-envs", "0"], "--num-envs"),
-        (["--num-env", "5"], "did you mean --num-envs"),
-        (["--gamma", "1.5"], "--gamma"),
-        (["--loss", "l1"], "--loss"),
-        (["--hidden", "a,b"], "--hidden"),
-        (["--double-dqn", "maybe"], "--double-dqn"),
-        (["--preset", "best"], "--preset"),
-        (["--control-period-s", "0.03"], "--control-period-s"),
-        (["--replay-capacity", "10"], "--replay-capacity"),
-    ],
-)
-def test_bad_arguments_one_line_exit_2_nothing_written(argv, needle, tmp_path, capsys):
-    assert cli.main(argv + ["--runs-dir", str(tmp_path / "runs")]) == 2
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and needle in err, err
-    assert not (tmp_path / "runs").exists()
+def test_non_finite_loss_stops_training_and_keeps_the_last_good_checkpoint(tiny_run, tmp_path, capsys):
+    run_dir = tmp_path / "boom"
+    shutil.copytree(tiny_run, run_dir)  # checkpoints after epochs 2 and 4
+    trainer = make_train(extend_run(run_dir, 2))
+    ckpt = Checkpointer(run_dir)
+    epoch, carry = ckpt.restore(trainer.init, trainer.root_key())
+    # Rewards at the top of float32 in the replay: every n-step return sampled overflows, and the loss with it.
+    huge = jnp.full_like(carry.replay.reward, jnp.finfo(jnp.float32).max)
+    ckpt.manager.delete(epoch)  # orbax never overwrites a step
+    ckpt.save(epoch, carry.replace(replay=carry.replay.replace(reward=huge)))
+    ckpt.close()
+    capsys.readouterr()
+    assert launch.main(["--resume", str(run_dir), "--no-progress"]) == EXIT_NONFINITE
+    err = capsys.readouterr().err
+    assert "non-finite in epoch 5" in err and "epoch 4, is kept" in err
+    assert Checkpointer(run_dir).epochs() == [2, 4]  # epoch 5 was not saved
+    assert [r["epoch"] for r in read_metrics(run_dir / "metrics.jsonl")] == [1, 2, 3, 4]  # nor logged
+    _, kept = Checkpointer(run_dir).restore(trainer.init, trainer.root_key())
+    assert all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree.leaves(kept.train.params))
 
 
-def test_help_lists_every_field_with_its_default(capsys):
-    import dataclasses
-
-    with pytest.raises(SystemExit) as exit_info:
-        cli.main(["--help"])
-    assert exit_info.value.code == 0
-    text = capsys.readouterr().out
-    for cls in (EnvConfig, TrainConfig):
-        for field in dataclasses.fields(cls):
-            assert "--" + field.name.replace("_", "-") in text, field.name
-    assert "(default: 512)" in text
-
-
-def test_existing_run_directory_is_not_overwritten(full_run, capsys):
-    before = (full_run / "metrics.jsonl").read_text()
-    assert cli.main(TINY + ["--runs-dir", str(full_run.parent), "--run-name", full_run.name]) == 2
-    assert "exists" in capsys.readouterr().err
-    assert (full_run / "metrics.jsonl").read_text() == before
-
-
-def test_resume_errors_name_the_path(tmp_path, capsys):
-    assert cli.main(["--resume", str(tmp_path / "nope")]) == 2
-    assert str(tmp_path / "nope") in capsys.readouterr().err
-    (tmp_path / "empty").mkdir()
-    assert cli.main(["--resume", str(tmp_path / "empty")]) == 2
-    assert "config.json" in capsys.readouterr().err
+def test_a_world_with_broken_physics_is_reset_counted_and_kept_out_of_learning():
+    # The tiny run's own program on both devices (the CLI's; compiled once by the test above).
+    config, _ = cli.parse_args(TINY_ARGV)  # learning from iteration 4, after the broken step is stored
+    trainer = make_train(config, launch.device_mesh(config, None))
+    carry = trainer.init_placed(trainer.root_key())
+    data = carry.env.data
+    broken = carry.replace(env=carry.env.replace(data=data.replace(qvel=data.qvel.at[3, 0].set(jnp.nan))))
+    after, metrics = trainer.compile_epoch(carry)(trainer.place(broken))
+    assert float(metrics["nonfinite"]) == 1.0
+    row = 0  # the first iteration's row holds world 3's broken step
+    assert bool(after.replay.last[row, 3]) and not bool(after.replay.terminated[row, 3])  # a seam never sampled
+    assert bool(jnp.all(jnp.isfinite(after.env.data.qpos))) and bool(jnp.all(jnp.isfinite(after.replay.reward)))
+    assert all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree.leaves(after.train.params))

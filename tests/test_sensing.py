@@ -1,3 +1,5 @@
+"""sensing: the heat signal, its attenuation by trunks and its noise, with hand-computed values."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -6,7 +8,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sourceseek_jax.config import EnvConfig
-from sourceseek_jax.reward import reward_terms
 from sourceseek_jax.sensing import heat_signal, signal_strength
 
 from .conftest import JIT_VARIANTS, make_forest
@@ -47,42 +48,6 @@ def test_signal_strictly_decreasing(d, delta, gain, offset):
     near = signal_strength(np.float64(d), gain, offset)
     far = signal_strength(np.float64(d + delta), gain, offset)
     assert far < near
-
-
-@JIT_VARIANTS
-def test_reward_hand_values(variant):
-    f = variant(lambda d, g, c: reward_terms(d, g, c, CFG))
-    plain = f(jnp.float32(100.0), jnp.bool_(False), jnp.bool_(False))
-    np.testing.assert_allclose(plain["distance"], -0.1, rtol=1e-6)
-    np.testing.assert_allclose(plain["total"], -0.1, rtol=1e-6)
-    goal = f(jnp.float32(1.0), jnp.bool_(True), jnp.bool_(False))
-    np.testing.assert_allclose(goal["goal"], 1000.0)
-    np.testing.assert_allclose(goal["total"], 1000.0 - 0.001, rtol=1e-7)
-    crash = f(jnp.float32(10.0), jnp.bool_(False), jnp.bool_(True))
-    np.testing.assert_allclose(crash["collision"], -100.0)
-    np.testing.assert_allclose(crash["total"], -100.01, rtol=1e-7)
-
-
-def test_collision_wins_over_goal():
-    both = reward_terms(jnp.float32(1.0), jnp.bool_(True), jnp.bool_(True), CFG)
-    assert float(both["goal"]) == 0.0
-    assert float(both["collision"]) == -100.0
-
-
-def test_reward_factors_are_configurable():
-    cfg = EnvConfig(reward_distance_factor=0.1, goal_reward=5.0, collision_reward=-7.0)
-    terms = reward_terms(jnp.float32(10.0), jnp.bool_(True), jnp.bool_(False), cfg)
-    np.testing.assert_allclose(terms["distance"], -1.0, rtol=1e-6)
-    assert float(terms["goal"]) == 5.0
-
-
-@settings(max_examples=100, deadline=None)
-@given(st.floats(0.0, 100.0), st.booleans(), st.booleans())
-def test_reward_terms_sum_to_total(d, goal, crash):
-    terms = reward_terms(jnp.float32(d), jnp.bool_(goal), jnp.bool_(crash), CFG)
-    np.testing.assert_allclose(
-        terms["distance"] + terms["goal"] + terms["collision"], terms["total"], rtol=1e-6, atol=1e-6
-    )
 
 
 def test_heat_signal_terms_and_attenuation():

@@ -1,8 +1,9 @@
-"""The Q-network (Flax linen), shaped after the seed's DQN.
+"""The Q-network (Flax linen), shaped after the seed's DQN, and its greedy policy.
 
 A convolutional branch reads the depth ring (circular padding along the
-azimuth); its features are concatenated with the signal history and the
-drone's own state (the seed ``hstack``s the signal after its conv trunk), and
+azimuth); its features are concatenated with the flat terms of the
+observation (``observation.network_inputs``: the signal history and the
+drone's own state; the seed ``hstack``s the signal after its conv trunk), and
 dense layers 512 -> 64 -> 7 give the Q-values (the seed's fc4-fc6).
 """
 
@@ -14,8 +15,10 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from sourceseek_jax.config import NUM_ACTIONS, EnvConfig
-from sourceseek_jax.env import observation_layout
+from sourceseek_jax import observation
+from sourceseek_jax.actions import NUM_ACTIONS
+from sourceseek_jax.agents.policy import FunctionPolicy, memoryless
+from sourceseek_jax.config import Config, EnvConfig
 
 
 class CircularConv(nn.Module):
@@ -49,35 +52,9 @@ class QNetwork(nn.Module):
     dueling: bool = False
     layer_norm: bool = False
 
-    def features(self, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
-        """Splits and scales the observation: (depth ring, flat vector)."""
-        cfg = self.env_config
-        lay = observation_layout(cfg)
-        # log S turns the 1/(a d + c) signal into a smooth function of distance;
-        # the differences between consecutive readings carry the gradient.
-        signals = jnp.concatenate([obs[..., lay["signal"]], obs[..., lay["signal_history"]]], axis=-1)
-        log_s = jnp.log(jnp.maximum(signals, 1e-6))
-        change = 10.0 * (log_s[..., :-1] - log_s[..., 1:])
-        flat = jnp.concatenate(
-            [
-                log_s,
-                change,
-                obs[..., lay["action_history"]],
-                obs[..., lay["velocity"]] / cfg.scaling_factor_mps,
-                obs[..., lay["altitude"]] / cfg.ceiling_m,
-            ],
-            axis=-1,
-        )
-        depth = obs[..., lay["depth"]].reshape(obs.shape[:-1] + (cfg.depth_azimuths, cfg.depth_elevations))
-        # A second channel that is 0 beyond 2 m and grows to 1 at contact, so the
-        # few centimetres that decide a collision are not a sliver of [0, 1].
-        proximity = jnp.maximum(0.0, 1.0 - depth * cfg.depth_max_range_m / 2.0)
-        return jnp.concatenate([depth, proximity], axis=-1), flat
-
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
-        depth, flat = self.features(obs)
-        x = depth
+        x, flat = observation.network_inputs(self.env_config, obs)
         for i, channels in enumerate(self.conv_features):
             x = nn.relu(CircularConv(channels, stride=2 if i < 2 else 1)(x))
         x = jnp.concatenate([x.reshape(x.shape[:-2] + (-1,)), flat], axis=-1)
@@ -91,3 +68,19 @@ class QNetwork(nn.Module):
             advantage = nn.Dense(NUM_ACTIONS)(x)
             return value + advantage - advantage.mean(axis=-1, keepdims=True)
         return nn.Dense(NUM_ACTIONS)(x)
+
+
+def make_network(config: Config) -> QNetwork:
+    t = config.train
+    return QNetwork(
+        env_config=config.env,
+        conv_features=t.conv_features,
+        hidden=t.hidden,
+        dueling=t.dueling,
+        layer_norm=t.layer_norm,
+    )
+
+
+def make_policy(network: QNetwork, params) -> FunctionPolicy:
+    """The greedy agent as a policy: the action of the largest Q-value."""
+    return memoryless(lambda obs, key: jnp.argmax(network.apply(params, obs)).astype(jnp.int32))

@@ -1,4 +1,4 @@
-"""Deep Q-learning: schedules, TD targets, the update step and the scanned loop.
+"""Deep Q-learning: schedules, the update step, the scanned loop and the ``Trainer``.
 
 Small factories return the pieces that tests call alone (``make_act``,
 ``make_update_step``, ``make_iteration``); ``make_train`` composes them into
@@ -18,11 +18,15 @@ import optax
 from flax import struct
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from sourceseek_jax import observation
 from sourceseek_jax import replay as replay_lib
+from sourceseek_jax import reward as reward_lib
 from sourceseek_jax import sharding as sharding_lib
-from sourceseek_jax.config import NUM_ACTIONS, Config, TrainConfig
+from sourceseek_jax.actions import NUM_ACTIONS
+from sourceseek_jax.agents.dqn.losses import make_loss
+from sourceseek_jax.agents.dqn.networks import QNetwork, make_network
+from sourceseek_jax.config import Config, TrainConfig
 from sourceseek_jax.env import EnvState, SourceSeekEnv
-from sourceseek_jax.networks import QNetwork
 from sourceseek_jax.wrappers import AutoResetVecEnv
 
 
@@ -69,45 +73,6 @@ def make_optimizer(cfg: TrainConfig) -> optax.GradientTransformation:
     return adam
 
 
-def make_network(config: Config) -> QNetwork:
-    t = config.train
-    return QNetwork(
-        env_config=config.env,
-        conv_features=t.conv_features,
-        hidden=t.hidden,
-        dueling=t.dueling,
-        layer_norm=t.layer_norm,
-    )
-
-
-# Learning targets ------------------------------------------------------------
-def td_targets(
-    reward: jax.Array,
-    discount: jax.Array,
-    next_q_target: jax.Array,
-    next_q_online: jax.Array,
-    double_dqn: bool,
-) -> jax.Array:
-    """TD targets of a batch (seed eq. 1, with an n-step return).
-
-    Args:
-      reward: (B,) discounted n-step reward sums.
-      discount: (B,) gamma^m, 0 where the return ended in a terminal state.
-      next_q_target: (B, A) target-network Q-values of the bootstrap observation.
-      next_q_online: (B, A) online-network Q-values of it (Double DQN picks with these).
-      double_dqn: pick the action with the online network, value it with the target.
-
-    Returns:
-      (B,) targets.
-    """
-    if double_dqn:
-        best = jnp.argmax(next_q_online, axis=-1)
-        bootstrap = jnp.take_along_axis(next_q_target, best[:, None], axis=-1)[:, 0]
-    else:
-        bootstrap = jnp.max(next_q_target, axis=-1)
-    return reward + discount * bootstrap
-
-
 def soft_update(target: dict, online: dict, tau: float) -> dict:
     """target <- tau * online + (1 - tau) * target (a hard copy when tau = 1)."""
     return optax.incremental_update(online, target, tau)
@@ -130,22 +95,7 @@ def make_act(network: QNetwork) -> Callable:
 
 def make_update_step(cfg: TrainConfig, network: QNetwork, optimizer: optax.GradientTransformation) -> Callable:
     """``update(train_state, batch) -> (train_state, metrics)``: one gradient step."""
-
-    def loss_fn(params, target_params, batch: replay_lib.Batch):
-        q = network.apply(params, batch.obs)
-        q_taken = jnp.take_along_axis(q, batch.action[:, None], axis=-1)[:, 0]
-        next_target = network.apply(target_params, batch.next_obs)
-        next_online = network.apply(params, batch.next_obs) if cfg.double_dqn else next_target
-        target = jax.lax.stop_gradient(
-            td_targets(batch.reward, batch.discount, next_target, next_online, cfg.double_dqn)
-        )
-        err = q_taken - target
-        if cfg.loss == "huber":
-            per_sample = optax.huber_loss(err, delta=cfg.huber_delta)
-        else:
-            per_sample = 0.5 * err**2
-        loss = jnp.sum(batch.weight * per_sample) / jnp.maximum(jnp.sum(batch.weight), 1.0)
-        return loss, jnp.mean(q_taken)
+    loss_fn = make_loss(cfg, network)
 
     def update(state: TrainState, batch: replay_lib.Batch):
         (loss, q_mean), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params, state.target_params, batch)
@@ -161,41 +111,6 @@ def make_update_step(cfg: TrainConfig, network: QNetwork, optimizer: optax.Gradi
         return new_state, {"loss": loss, "q_mean": q_mean, "grad_norm": optax.tree.norm(grads)}
 
     return update
-
-
-def learning_reward(cfg: TrainConfig, before: EnvState, after: EnvState) -> jax.Array:
-    """What the learner is trained on: the scaled task reward plus distance shaping.
-
-    The shaping is F = gamma Phi(s') - Phi(s) with Phi = -k d, the drone-source
-    distance, at every state including the last of an episode.  Over an episode
-    it sums to k (d_0 - gamma^T d_T): a bonus for ending close to the source
-    (reaching it), a penalty for crashing far away.  Setting Phi = 0 at
-    terminal states instead would make it exactly policy-invariant (Ng et al.
-    1999) but pays k d for every crash, which early learning happily exploits.
-    ``collision_weight`` multiplies the collision term for the learner only.
-    ``clearance_shaping`` adds a second term of the same form with Phi = -k
-    max(0, m - c), c the drone's clearance (``env.clearance``) and m
-    ``clearance_margin_m``: each step towards a trunk, the ground or a wall
-    inside the margin costs at once, each step away earns it back, so passing
-    close is free and a crash pays k m on top of its reward, spread over the
-    approach instead of arriving only with the rare terminal transition.
-    ``clearance_penalty`` is not a shaping: it charges every step that ends
-    closer than the margin, so it changes what is best (keep a margin) where
-    the shaping only speeds learning up.
-    The task's reward, and every reported return, is not touched.
-    """
-    shaping = cfg.distance_shaping * (before.distance_m - cfg.gamma * after.metrics["distance_m"])
-    if cfg.clearance_shaping > 0:
-
-        def potential(c):
-            return -cfg.clearance_shaping * jnp.clip(cfg.clearance_margin_m - c, 0.0, cfg.clearance_margin_m)
-
-        shaping = shaping + (cfg.gamma * potential(after.metrics["clearance_m"]) - potential(before.clearance_m))
-    if cfg.clearance_penalty > 0:
-        short = jnp.clip(cfg.clearance_margin_m - after.metrics["clearance_m"], 0.0, cfg.clearance_margin_m)
-        shaping = shaping - cfg.clearance_penalty * short
-    extra_collision = (cfg.collision_weight - 1.0) * after.metrics["reward_collision"]
-    return cfg.reward_scale * (after.reward + extra_collision) + shaping
 
 
 METRIC_SUMS = ("episodes", "return_sum", "successes", "collisions", "nonfinite")
@@ -230,9 +145,9 @@ def make_iteration(
         actions = act(carry.train.params, carry.env.obs, k_act, eps)
         env = vec.step(carry.env, actions)
         done = env.terminated | env.truncated
-        replay = replay_lib.add(
-            carry.replay, carry.env.obs, actions, learning_reward(cfg, carry.env, env), env.terminated, done
-        )
+        before = {"distance_m": carry.env.distance_m, "clearance_m": carry.env.clearance_m}
+        learning_reward = reward_lib.learning_reward(cfg, before, {**env.metrics, "reward": env.reward})
+        replay = replay_lib.add(carry.replay, carry.env.obs, actions, learning_reward, env.terminated, done)
         # The update is computed every iteration and kept from learning_starts on.  A
         # lax.cond around it would pass the replay through a conditional, which XLA
         # copies (about 4 ms of every 27 ms iteration on one CPU device).
@@ -349,7 +264,7 @@ def make_train(config: Config, mesh: Mesh | None = None) -> Trainer:
             opt_state=optimizer.init(params),
             updates=jnp.zeros((), jnp.int32),
         )
-        replay = replay_lib.init(config.replay_rows, config.env.num_envs, config.env.obs_size)
+        replay = replay_lib.init(config.replay_rows, config.env.num_envs, observation.size(config.env))
         return Carry(train=train, replay=replay, env=env_state, key=k_loop, iteration=jnp.zeros((), jnp.int32))
 
     def epoch_one(carry: Carry):

@@ -1,0 +1,104 @@
+"""Classical searchers to compare the agent with, as policies (``agents.policy``).
+
+Each sees exactly the agent's observation; only the oracle is ``privileged``
+and reads the source position from the world's state.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from sourceseek_jax import observation
+from sourceseek_jax.actions import DIRECTIONS, HORIZONTAL, HORIZONTAL_HALF_TURNS, NUM_ACTIONS
+from sourceseek_jax.agents.policy import FunctionPolicy, memoryless
+from sourceseek_jax.config import EnvConfig
+
+#: A heading whose corridor is free for less than this is blocked, m.
+_CLEARANCE_M = 1.5
+#: Half width of the corridor a heading needs beyond the drone's radius, m.
+_CORRIDOR_MARGIN_M = 0.45
+
+
+def _last_action(obs: jax.Array, config: EnvConfig) -> jax.Array:
+    """The previous action, or -1 at the start of an episode."""
+    one_hot = obs[observation.layout(config)["action_history"]][:NUM_ACTIONS]
+    return jnp.where(one_hot.sum() > 0, jnp.argmax(one_hot), -1)
+
+
+def horizontal_clearance(obs: jax.Array, config: EnvConfig) -> jax.Array:
+    """(4,) free distance (m) ahead along each horizontal action's heading, for a drone-wide corridor.
+
+    Every depth-ring hit at the middle elevation whose lateral offset from the
+    heading is within the corridor's half width (drone radius + 0.45 m) blocks
+    it at its forward distance.
+    """
+    depth = obs[observation.layout(config)["depth"]].reshape(config.depth_azimuths, config.depth_elevations)
+    ring = depth[:, config.depth_elevations // 2] * config.depth_max_range_m  # (A,)
+    azimuth = 2 * jnp.pi * jnp.arange(config.depth_azimuths) / config.depth_azimuths
+    heading = jnp.asarray(HORIZONTAL_HALF_TURNS) * jnp.pi
+    rel = azimuth[None, :] - heading[:, None]  # (4, A)
+    forward = ring[None, :] * jnp.cos(rel)
+    lateral = jnp.abs(ring[None, :] * jnp.sin(rel))
+    hit = ring[None, :] < config.depth_max_range_m
+    blocks = hit & (forward > 0) & (lateral < config.drone_radius_m + _CORRIDOR_MARGIN_M)
+    return jnp.min(jnp.where(blocks, forward, config.depth_max_range_m), axis=-1)
+
+
+def random_policy(config: EnvConfig) -> FunctionPolicy:
+    """A uniformly random action every step."""
+    return memoryless(lambda obs, key: jax.random.randint(key, (), 0, NUM_ACTIONS))
+
+
+def chemotaxis_policy(config: EnvConfig, avoid: bool = False) -> FunctionPolicy:
+    """Keeps its horizontal heading while the signal rises, turns when it falls.
+
+    With ``avoid``, a heading whose depth ray sees a trunk closer than 1.5 m is
+    replaced by the clearest other one.
+    """
+    lay = observation.layout(config)
+    horizontal = jnp.asarray(HORIZONTAL)
+
+    def act(obs, key):
+        rising = obs[lay["signal"]][0] > obs[lay["signal_history"]][0]
+        last = _last_action(obs, config)
+        k_turn, k_pick = jax.random.split(key)
+        keep = rising & (last >= 0) & jnp.isin(last, horizontal)
+        # Turn: any horizontal heading but the one that just lowered the signal.
+        weights = jnp.where(horizontal == last, 0.0, 1.0)
+        turned = horizontal[jax.random.categorical(k_turn, jnp.log(weights))]
+        action = jnp.where(keep, last, turned)
+        if avoid:
+            clearance = horizontal_clearance(obs, config)
+            slot = jnp.argmax(horizontal == action)
+            blocked = clearance[slot] < _CLEARANCE_M
+            noise = 1e-3 * jax.random.uniform(k_pick, (4,))
+            clearest = horizontal[jnp.argmax(jnp.where(horizontal == action, -1.0, clearance) + noise)]
+            action = jnp.where(blocked, clearest, action)
+        return action.astype(jnp.int32)
+
+    return memoryless(act)
+
+
+def oracle_policy(config: EnvConfig) -> FunctionPolicy:
+    """Knows the source: flies the horizontal axis that closes most of the gap, with avoidance."""
+    dirs = jnp.asarray(DIRECTIONS)[HORIZONTAL]  # (4, 3)
+    horizontal = jnp.asarray(HORIZONTAL)
+
+    def act(state, key):
+        to_source = state.source_pos - state.data.qpos[:3]
+        progress = dirs[:, :2] @ to_source[:2]
+        free = horizontal_clearance(state.obs, config) >= _CLEARANCE_M
+        return horizontal[jnp.argmax(jnp.where(free, progress, progress - 1e6))]
+
+    return memoryless(act, privileged=True)
+
+
+def baseline_policies(config: EnvConfig) -> dict[str, FunctionPolicy]:
+    """Every classical searcher, by name."""
+    return {
+        "random": random_policy(config),
+        "chemotaxis": chemotaxis_policy(config),
+        "chemotaxis_avoid": chemotaxis_policy(config, avoid=True),
+        "oracle": oracle_policy(config),
+    }

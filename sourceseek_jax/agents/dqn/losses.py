@@ -1,0 +1,65 @@
+"""What the DQN learner minimises: TD targets (seed eq. 1, n-step, Double DQN) and the loss."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from sourceseek_jax import replay as replay_lib
+from sourceseek_jax.config import TrainConfig
+
+
+def td_targets(
+    reward: jax.Array,
+    discount: jax.Array,
+    next_q_target: jax.Array,
+    next_q_online: jax.Array,
+    double_dqn: bool,
+) -> jax.Array:
+    """TD targets of a batch (seed eq. 1, with an n-step return).
+
+    Args:
+      reward: (B,) discounted n-step reward sums.
+      discount: (B,) gamma^m, 0 where the return ended in a terminal state.
+      next_q_target: (B, A) target-network Q-values of the bootstrap observation.
+      next_q_online: (B, A) online-network Q-values of it (Double DQN picks with these).
+      double_dqn: pick the action with the online network, value it with the target.
+
+    Returns:
+      (B,) targets.
+    """
+    if double_dqn:
+        best = jnp.argmax(next_q_online, axis=-1)
+        bootstrap = jnp.take_along_axis(next_q_target, best[:, None], axis=-1)[:, 0]
+    else:
+        bootstrap = jnp.max(next_q_target, axis=-1)
+    return reward + discount * bootstrap
+
+
+def make_loss(cfg: TrainConfig, network) -> Callable:
+    """``loss(params, target_params, batch) -> (loss, mean Q of the actions taken)``.
+
+    The weighted mean over the batch of the Huber (or squared) TD error;
+    samples of weight 0 (``replay.Batch.weight``) do not count.
+    """
+
+    def loss(params, target_params, batch: replay_lib.Batch):
+        q = network.apply(params, batch.obs)
+        q_taken = jnp.take_along_axis(q, batch.action[:, None], axis=-1)[:, 0]
+        next_target = network.apply(target_params, batch.next_obs)
+        next_online = network.apply(params, batch.next_obs) if cfg.double_dqn else next_target
+        target = jax.lax.stop_gradient(
+            td_targets(batch.reward, batch.discount, next_target, next_online, cfg.double_dqn)
+        )
+        err = q_taken - target
+        if cfg.loss == "huber":
+            per_sample = optax.huber_loss(err, delta=cfg.huber_delta)
+        else:
+            per_sample = 0.5 * err**2
+        mean = jnp.sum(batch.weight * per_sample) / jnp.maximum(jnp.sum(batch.weight), 1.0)
+        return mean, jnp.mean(q_taken)
+
+    return loss

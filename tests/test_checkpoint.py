@@ -1,0 +1,31 @@
+"""checkpoint: a damaged newest checkpoint falls back to the previous intact one."""
+
+import shutil
+
+from sourceseek_jax import runs
+from sourceseek_jax.agents.dqn.train import make_train
+from sourceseek_jax.checkpoint import Checkpointer, trees_equal
+
+
+# Corrupt checkpoints and the disk -----------------------------------------------------
+def test_corrupt_newest_checkpoint_falls_back_to_the_previous_one(tiny_run, tmp_path, capsys):
+    run_dir = tmp_path / "c"
+    shutil.copytree(tiny_run, run_dir)  # checkpoints after epochs 2 and 4
+    config = runs.load_run_config(run_dir)
+    trainer = make_train(config)
+    ckpt = Checkpointer(run_dir)
+    assert ckpt.epochs() == [2, 4]
+    _, good = ckpt.restore(trainer.init, trainer.root_key(), epoch=2)
+    # Flip bytes in the largest data file of epoch 4 (the replay), as a bad disk would.
+    files = sorted(
+        (p for p in (run_dir / "checkpoints" / "4").rglob("*") if p.is_file()), key=lambda p: p.stat().st_size
+    )
+    blob = bytearray(files[-1].read_bytes())
+    for i in range(len(blob) // 3, len(blob) // 3 + 64):
+        blob[i] ^= 0xFF
+    files[-1].write_bytes(bytes(blob))
+    capsys.readouterr()
+    epoch, carry = ckpt.restore(trainer.init, trainer.root_key())
+    assert epoch == 2 and trees_equal(carry, good)
+    assert "warning" in capsys.readouterr().err
+    ckpt.close()

@@ -1,0 +1,35 @@
+"""config: every field's checks, and the presets."""
+
+import pytest
+
+from sourceseek_jax.config import EnvConfig, seed_config
+
+
+@pytest.mark.parametrize(
+    "field,value",
+    [
+        ("num_envs", 0),
+        ("tree_radius_min_m", -0.1),
+        ("num_trees", 10_000),
+        ("goal_radius_m", 100.0),
+        ("control_period_s", 0.03),
+    ],
+)
+def test_bad_config_raises_naming_field(field, value):
+    with pytest.raises(ValueError, match=field):
+        EnvConfig(**{field: value})
+
+
+def test_a_time_step_so_small_that_the_period_overflows_is_refused():
+    # Found by the hypothesis test of the CLI: 0.2 / 5e-324 is inf, and round(inf) raised OverflowError.
+    with pytest.raises(ValueError, match="control_period_s"):
+        EnvConfig(physics_dt_s=5e-324)
+
+
+def test_seed_preset_matches_the_report():
+    t = seed_config().train
+    assert (t.eps_max, t.eps_min, t.eps_stop_decay) == (0.9, 0.3, 10000.0)
+    assert (t.learning_rate, t.lr_decay, t.lr_decay_epochs, t.epochs) == (1e-3, 0.1, 70, 300)
+    assert t.target_update_period == 10
+    e = seed_config().env
+    assert (e.reward_distance_factor, e.signal_gain, e.goal_reward, e.collision_reward) == (0.001, 0.1, 1000.0, -100.0)

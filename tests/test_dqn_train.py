@@ -1,0 +1,82 @@
+"""agents.dqn.train: schedules, epsilon-greedy acting and the target-network update."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sourceseek_jax import observation
+from sourceseek_jax import replay as replay_lib
+from sourceseek_jax.agents.dqn.train import (
+    epsilon,
+    learning_rate_schedule,
+    make_act,
+    make_optimizer,
+    make_update_step,
+    soft_update,
+)
+from sourceseek_jax.config import seed_config
+
+from .conftest import JIT_VARIANTS
+
+# Schedules, targets and network outputs compared across eager and compiled code.
+pytestmark = pytest.mark.float_sensitive
+
+
+@JIT_VARIANTS
+def test_epsilon_follows_seed_equation(variant):
+    f = variant(lambda i: epsilon(i, 0.9, 0.3, 10000.0))
+    for step in (0, 1, 999, 5998, 5999, 6000, 20000):
+        assert float(f(jnp.int32(step))) == pytest.approx(max(0.3, 0.9 - (step + 1) / 10000), abs=1e-6)
+
+
+def test_learning_rate_steps_down_every_70_epochs_in_the_seed_preset():
+    cfg = seed_config().train
+    per_epoch = cfg.iterations_per_epoch * cfg.updates_per_iteration
+    lr = learning_rate_schedule(cfg)
+    assert float(lr(0)) == pytest.approx(1e-3)
+    assert float(lr(70 * per_epoch - 1)) == pytest.approx(1e-3)
+    assert float(lr(70 * per_epoch)) == pytest.approx(1e-4)
+    assert float(lr(140 * per_epoch)) == pytest.approx(1e-5)
+
+
+def test_soft_update_hand_values():
+    target, online = {"w": jnp.array([0.0, 10.0])}, {"w": jnp.array([10.0, 0.0])}
+    np.testing.assert_allclose(soft_update(target, online, 0.1)["w"], [1.0, 9.0], rtol=1e-6)
+    np.testing.assert_allclose(soft_update(target, online, 1.0)["w"], [10.0, 0.0])
+
+
+def test_act_is_greedy_at_eps_0_and_uniform_at_eps_1(small):
+    cfg, net, params = small
+    act = jax.jit(make_act(net))
+    obs = jax.random.uniform(jax.random.key(2), (4000, observation.size(cfg.env)), minval=0.1)
+    greedy = act(params, obs, jax.random.key(3), 0.0)
+    np.testing.assert_array_equal(greedy, jnp.argmax(net.apply(params, obs), -1))
+    random = act(params, obs, jax.random.key(3), 1.0)
+    counts = np.bincount(np.asarray(random), minlength=7)
+    assert counts.min() > 4000 / 7 * 0.8
+
+
+def test_target_network_updates_every_period(small):
+    cfg, net, params = small
+    opt = make_optimizer(cfg.train)
+    update = jax.jit(make_update_step(cfg.train, net, opt))
+    from sourceseek_jax.agents.dqn.train import TrainState
+
+    state = TrainState(params=params, target_params=params, opt_state=opt.init(params), updates=jnp.int32(0))
+    obs = jax.random.uniform(jax.random.key(4), (16, observation.size(cfg.env)), minval=0.1)
+    batch = replay_lib.Batch(
+        obs=obs,
+        action=jnp.arange(16) % 7,
+        reward=jnp.ones(16),
+        discount=jnp.full(16, 0.9),
+        next_obs=obs[::-1],
+        weight=jnp.ones(16),
+    )
+    leaf = lambda p: np.asarray(jax.tree.leaves(p)[0])  # noqa: E731
+    for i in range(1, 7):
+        state, metrics = update(state, batch)
+        assert np.isfinite(float(metrics["loss"]))
+        same = np.array_equal(leaf(state.target_params), leaf(state.params))
+        assert same == (i % 3 == 0), f"update {i}"
+    assert not np.array_equal(leaf(state.params), leaf(params))

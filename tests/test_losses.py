@@ -1,0 +1,51 @@
+"""agents.dqn.losses: TD targets and the weighted loss."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sourceseek_jax import observation
+from sourceseek_jax import replay as replay_lib
+from sourceseek_jax.agents.dqn.losses import td_targets
+from sourceseek_jax.agents.dqn.train import (
+    make_optimizer,
+    make_update_step,
+)
+
+from .conftest import JIT_VARIANTS
+
+pytestmark = pytest.mark.float_sensitive
+
+
+@JIT_VARIANTS
+def test_td_targets_hand_values(variant):
+    reward = jnp.array([1.0, 2.0])
+    discount = jnp.array([0.9, 0.0])
+    q_target = jnp.array([[1.0, 3.0], [5.0, 0.0]])
+    q_online = jnp.array([[2.0, 1.0], [0.0, 1.0]])
+    f = variant(td_targets, static_argnums=4) if variant is jax.jit else td_targets
+    np.testing.assert_allclose(f(reward, discount, q_target, q_online, True), [1.9, 2.0], rtol=1e-6)
+    np.testing.assert_allclose(f(reward, discount, q_target, q_online, False), [3.7, 2.0], rtol=1e-6)
+
+
+def test_loss_ignores_zero_weight_samples(small):
+    cfg, net, params = small
+    opt = make_optimizer(cfg.train)
+    from sourceseek_jax.agents.dqn.train import TrainState
+
+    update = jax.jit(make_update_step(cfg.train, net, opt))  # the program the test above compiles
+    state = TrainState(params=params, target_params=params, opt_state=opt.init(params), updates=jnp.int32(0))
+    obs = jax.random.uniform(jax.random.key(5), (16, observation.size(cfg.env)), minval=0.1)
+    base = replay_lib.Batch(
+        obs=obs,
+        action=jnp.zeros(16, jnp.int32),
+        reward=jnp.ones(16),
+        discount=jnp.zeros(16),
+        next_obs=obs,
+        weight=jnp.ones(16).at[8:].set(0.0),
+    )
+    noisy = base.replace(reward=base.reward.at[8:].set(1e6))
+    _, m1 = update(state, base)
+    _, m2 = update(state, noisy)
+    assert float(m1["loss"]) == pytest.approx(float(m2["loss"]))

@@ -1,0 +1,119 @@
+"""reward: the task's terms and the learning-only terms, with hand-computed values."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sourceseek_jax.config import EnvConfig, TrainConfig
+from sourceseek_jax.reward import reward_terms
+
+from .conftest import JIT_VARIANTS
+
+CFG = EnvConfig()
+
+# Float results (physics, rewards) against thresholds: rerun under each ISA (make test-isa).
+pytestmark = pytest.mark.float_sensitive
+
+
+def test_learning_reward_hand_values():
+    from sourceseek_jax.reward import learning_reward
+
+    cfg = TrainConfig(
+        reward_scale=0.01,
+        distance_shaping=0.1,
+        gamma=0.99,
+        collision_weight=4.0,
+        clearance_shaping=0.0,
+        clearance_penalty=0.0,
+    )
+    before = {"distance_m": jnp.float32(10.0)}
+    flying = {"reward": jnp.float32(-0.009), "distance_m": 9.0, "reward/collision": 0.0}
+    expected = 0.01 * -0.009 + 0.1 * (10.0 - 0.99 * 9.0)
+    assert float(learning_reward(cfg, before, flying)) == pytest.approx(expected, rel=1e-5)
+    crash = {"reward": jnp.float32(-100.01), "distance_m": 10.0, "reward/collision": -100.0}
+    expected = 0.01 * (-100.01 + 3 * -100.0) + 0.1 * (10.0 - 0.99 * 10.0)
+    assert float(learning_reward(cfg, before, crash)) == pytest.approx(expected, rel=1e-5)
+
+
+def test_clearance_shaping_hand_values():
+    from sourceseek_jax.reward import learning_reward
+
+    cfg = TrainConfig(
+        reward_scale=0.01,
+        distance_shaping=0.0,
+        gamma=0.9,
+        clearance_shaping=2.0,
+        clearance_penalty=0.0,
+        clearance_margin_m=1.0,
+    )
+
+    def step(c_before, c_after):
+        before = {"distance_m": jnp.float32(5.0), "clearance_m": jnp.float32(c_before)}
+        after = {"reward": jnp.float32(0.0), "distance_m": 5.0, "reward/collision": 0.0, "clearance_m": c_after}
+        return float(learning_reward(cfg, before, after))
+
+    # Outside the margin on both ends: nothing.
+    assert step(3.0, 2.0) == pytest.approx(0.0)
+    # From 1.2 m to 0.6 m: Phi goes 0 -> -2 * 0.4, F = 0.9 * -0.8 - 0.
+    assert step(1.2, 0.6) == pytest.approx(-0.72)
+    # Back out from 0.6 m to 1.5 m earns it back (less the discount on the way in).
+    assert step(0.6, 1.5) == pytest.approx(0.8)
+    # A crash (negative clearance) costs at most the whole margin: Phi = -2 * 1.
+    assert step(0.2, -0.3) == pytest.approx(0.9 * -2.0 + 2.0 * 0.8)
+    # The penalty charges the step's end alone: 0.5 * 0.4 m short.
+    penalised = TrainConfig(
+        reward_scale=0.01,
+        distance_shaping=0.0,
+        gamma=0.9,
+        clearance_shaping=0.0,
+        clearance_penalty=0.5,
+        clearance_margin_m=1.0,
+    )
+    before = {"distance_m": jnp.float32(5.0), "clearance_m": jnp.float32(3.0)}
+    after = {"reward": jnp.float32(0.0), "distance_m": 5.0, "reward/collision": 0.0, "clearance_m": 0.6}
+    assert float(learning_reward(penalised, before, after)) == pytest.approx(-0.2)
+    after["clearance_m"] = -1.0  # at most the whole margin
+    assert float(learning_reward(penalised, before, after)) == pytest.approx(-0.5)
+    # Both off (the seed preset), clearance is not even read.
+    plain = TrainConfig(reward_scale=0.01, distance_shaping=0.0, clearance_shaping=0.0, clearance_penalty=0.0)
+    before = {"distance_m": jnp.float32(5.0)}
+    after = {"reward": jnp.float32(0.0), "distance_m": 5.0, "reward/collision": 0.0}
+    assert float(learning_reward(plain, before, after)) == 0.0
+
+
+@JIT_VARIANTS
+def test_reward_hand_values(variant):
+    f = variant(lambda d, g, c: reward_terms(d, g, c, CFG))
+    plain = f(jnp.float32(100.0), jnp.bool_(False), jnp.bool_(False))
+    np.testing.assert_allclose(plain["distance"], -0.1, rtol=1e-6)
+    np.testing.assert_allclose(plain["total"], -0.1, rtol=1e-6)
+    goal = f(jnp.float32(1.0), jnp.bool_(True), jnp.bool_(False))
+    np.testing.assert_allclose(goal["goal"], 1000.0)
+    np.testing.assert_allclose(goal["total"], 1000.0 - 0.001, rtol=1e-7)
+    crash = f(jnp.float32(10.0), jnp.bool_(False), jnp.bool_(True))
+    np.testing.assert_allclose(crash["collision"], -100.0)
+    np.testing.assert_allclose(crash["total"], -100.01, rtol=1e-7)
+
+
+def test_collision_wins_over_goal():
+    both = reward_terms(jnp.float32(1.0), jnp.bool_(True), jnp.bool_(True), CFG)
+    assert float(both["goal"]) == 0.0
+    assert float(both["collision"]) == -100.0
+
+
+def test_reward_factors_are_configurable():
+    cfg = EnvConfig(reward_distance_factor=0.1, goal_reward=5.0, collision_reward=-7.0)
+    terms = reward_terms(jnp.float32(10.0), jnp.bool_(True), jnp.bool_(False), cfg)
+    np.testing.assert_allclose(terms["distance"], -1.0, rtol=1e-6)
+    assert float(terms["goal"]) == 5.0
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.floats(0.0, 100.0), st.booleans(), st.booleans())
+def test_reward_terms_sum_to_total(d, goal, crash):
+    terms = reward_terms(jnp.float32(d), jnp.bool_(goal), jnp.bool_(crash), CFG)
+    np.testing.assert_allclose(
+        terms["distance"] + terms["goal"] + terms["collision"], terms["total"], rtol=1e-6, atol=1e-6
+    )
