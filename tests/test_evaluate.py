@@ -155,7 +155,7 @@ def test_eval_json_schema(tiny_run, tmp_path):
     report = json.loads((tmp_path / "r" / "eval.json").read_text())
     assert report["schema_version"] == 1 and report["episodes"] == 20
     assert report["env_overrides"] == {"num_trees": 5}
-    assert set(report["policies"]) == {"agent", "random", "chemotaxis", "chemotaxis_avoid", "oracle"}
+    assert set(report["policies"]) == {"agent", "random", "chemotaxis", "chemotaxis_avoid", "gradient", "oracle"}
     for row in report["policies"].values():
         for key in (
             "success_rate",

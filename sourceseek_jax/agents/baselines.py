@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from flax import struct
 
 from sourceseek_jax import observation
 from sourceseek_jax.actions import DIRECTIONS, HORIZONTAL, HORIZONTAL_HALF_TURNS, NUM_ACTIONS
@@ -80,6 +81,84 @@ def chemotaxis_policy(config: EnvConfig, avoid: bool = False) -> FunctionPolicy:
     return memoryless(act)
 
 
+@struct.dataclass
+class GradientMemory:
+    """What the gradient searcher keeps between steps."""
+
+    heading: jax.Array  # () int32: slot in HORIZONTAL of the leg being flown
+    base: jax.Array  # () int32: heading of the first leg in a row that failed
+    leg_step: jax.Array  # () int32: steps flown on this leg
+    leg_start: jax.Array  # () float32: averaged log signal once the leg had settled
+    failures: jax.Array  # () int32: legs in a row that did not raise the signal
+    started: jax.Array  # () bool
+
+
+#: After the n-th failed leg in a row, the heading relative to the first one that failed:
+#: one side, the other side, back, and again the first.
+_PROBES = (1, 3, 2, 0)
+
+
+def gradient_policy(
+    config: EnvConfig, leg_steps: int = 1, settle_steps: int = 2, window: int = 2, avoid: bool = True
+) -> FunctionPolicy:
+    """Chemotaxis done as a pattern search: fly a leg, judge it, keep or turn.
+
+    After a turn it first flies ``settle_steps`` control steps, so the
+    drone's momentum from the last leg has died down, and notes the log
+    signal, averaged over its newest ``window`` readings; ``leg_steps`` steps
+    later it compares the same average with that note.  A leg that raised it
+    is flown on (judged again every ``leg_steps``); one that did not means the
+    source's projection on this axis is behind, so it probes sideways (one
+    side, then the other), then back, then the first heading again, until a
+    leg raises the signal.  With ``avoid``, a step whose heading is blocked by
+    a trunk (the depth ring) takes the first free heading of: the leg's, its
+    two sides, its reverse, so it keeps to the signal's direction where it
+    can; the leg goes on afterwards.
+    """
+    lay = observation.layout(config)
+    horizontal = jnp.asarray(HORIZONTAL)
+    probes = jnp.asarray(_PROBES)
+    window = min(window, config.history_length + 1)
+
+    def averaged_log_signal(obs):
+        readings = jnp.concatenate([obs[lay["signal"]], obs[lay["signal_history"]]])[:window]
+        return jnp.mean(jnp.log(jnp.maximum(readings, 1e-6)))
+
+    def init(key):
+        heading = jax.random.randint(key, (), 0, 4)
+        zero = jnp.zeros((), jnp.int32)
+        return GradientMemory(heading, heading, zero, jnp.zeros(()), zero, jnp.zeros((), bool))
+
+    def act(memory: GradientMemory, obs, key):
+        now = averaged_log_signal(obs)
+        step = jnp.where(memory.started, memory.leg_step + 1, 0)
+        leg_start = jnp.where(step == settle_steps, now, memory.leg_start)
+        judged = step >= settle_steps + leg_steps
+        rose = now > leg_start
+        kept = judged & rose
+        turned = judged & ~rose
+        failures = jnp.where(kept, 0, memory.failures + turned)
+        base = jnp.where(turned & (memory.failures == 0), memory.heading, memory.base)
+        heading = jnp.where(turned, (base + probes[(failures - 1) % 4]) % 4, memory.heading)
+        memory = GradientMemory(
+            heading=heading,
+            base=base,
+            # A kept leg needs no settling: the next leg starts from here.
+            leg_step=jnp.where(kept, settle_steps, jnp.where(turned, 0, step)),
+            leg_start=jnp.where(kept, now, leg_start),
+            failures=failures,
+            started=jnp.ones((), bool),
+        )
+        slot = heading
+        if avoid:
+            preference = (heading + jnp.array([0, 1, 3, 2])) % 4
+            free = horizontal_clearance(obs, config)[preference] >= _CLEARANCE_M
+            slot = jnp.where(jnp.any(free), preference[jnp.argmax(free)], heading)
+        return horizontal[slot].astype(jnp.int32), memory
+
+    return FunctionPolicy(init=init, act=act)
+
+
 def oracle_policy(config: EnvConfig) -> FunctionPolicy:
     """Knows the source: flies the horizontal axis that closes most of the gap, with avoidance."""
     dirs = jnp.asarray(DIRECTIONS)[HORIZONTAL]  # (4, 3)
@@ -100,5 +179,6 @@ def baseline_policies(config: EnvConfig) -> dict[str, FunctionPolicy]:
         "random": random_policy(config),
         "chemotaxis": chemotaxis_policy(config),
         "chemotaxis_avoid": chemotaxis_policy(config, avoid=True),
+        "gradient": gradient_policy(config),
         "oracle": oracle_policy(config),
     }
