@@ -142,7 +142,7 @@ def summarize(result: dict) -> dict:
 def evaluate_policies(env_config: EnvConfig, policies: dict[str, Policy], episodes: int, eval_seed: int) -> dict:
     """Summaries of every policy on the same held-out worlds.
 
-    Policies whose memories have the same structure share one compiled
+    Policies whose memories have the same structure and shapes share one compiled
     rollout: the policy is picked by an index (``lax.switch``), so the world's
     step, most of the program, compiles once per memory structure rather than
     once per policy.
@@ -151,7 +151,9 @@ def evaluate_policies(env_config: EnvConfig, policies: dict[str, Policy], episod
     keys = eval_keys(eval_seed, episodes)
     groups: dict = {}
     for name, policy in policies.items():
-        groups.setdefault(jax.tree.structure(jax.eval_shape(policy.init, keys[0])), []).append(name)
+        memory = jax.eval_shape(policy.init, keys[0])
+        layout = (jax.tree.structure(memory), tuple((x.shape, x.dtype) for x in jax.tree.leaves(memory)))
+        groups.setdefault(layout, []).append(name)
     rows = {}
     for names in groups.values():
         run = jax.jit(

@@ -7,9 +7,10 @@ import pytest
 
 from sourceseek_jax import observation
 from sourceseek_jax.actions import HORIZONTAL
-from sourceseek_jax.agents.baselines import gradient_policy
+from sourceseek_jax.agents.baselines import fit_source, gradient_policy, ranging_policy, signal_range
 from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.evaluate import evaluate_policies
+from sourceseek_jax.sensing import signal_strength
 
 CFG = EnvConfig(num_trees=0)
 
@@ -49,3 +50,34 @@ def test_gradient_keeps_a_rising_heading_and_probes_sideways_when_it_falls():
 def test_gradient_finds_the_source_without_trees_in_90_percent_of_held_out_worlds():
     row = evaluate_policies(CFG, {"gradient": gradient_policy(CFG)}, 200, eval_seed=0)["gradient"]
     assert row["success_rate"] >= 0.90, row
+
+
+def test_three_noise_free_readings_recover_the_source_exactly():
+    source = np.array([1.0, 2.0])
+    positions = np.array([[0.0, 0.0], [4.0, 0.0], [0.0, 3.0]])
+    ranges = np.linalg.norm(positions - source, axis=-1)  # 2.236, 3.606, 1.414
+    estimate, ok = fit_source(jnp.asarray(positions), jnp.asarray(ranges), jnp.ones(3))
+    assert bool(ok)
+    np.testing.assert_allclose(estimate, source, atol=1e-4)
+    # Empty slots (weight 0) are ignored, whatever they hold.
+    padded = jnp.concatenate([jnp.asarray(positions), jnp.full((2, 2), 50.0)])
+    estimate, ok = fit_source(padded, jnp.concatenate([jnp.asarray(ranges), jnp.ones(2)]), jnp.array([1, 1, 1, 0, 0.0]))
+    assert bool(ok)
+    np.testing.assert_allclose(estimate, source, atol=1e-4)
+    # Readings on one line cannot tell the source from its mirror image.
+    line = jnp.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
+    _, ok = fit_source(line, jnp.linalg.norm(line - jnp.asarray(source), axis=-1), jnp.ones(3))
+    assert not bool(ok)
+
+
+def test_signal_range_inverts_the_sensor_model():
+    d = jnp.array([0.0, 1.5, 12.0, 40.0])
+    np.testing.assert_allclose(signal_range(signal_strength(d, CFG.signal_gain, CFG.signal_offset), CFG), d, atol=1e-4)
+
+
+@pytest.mark.float_sensitive
+def test_ranging_finds_the_source_in_95_percent_of_held_out_forest_worlds_with_the_ideal_sensor():
+    forest = EnvConfig()  # 40 trees; no noise and no attenuation by default
+    assert forest.signal_noise_std == 0.0 and forest.los_attenuation == 1.0
+    row = evaluate_policies(forest, {"ranging": ranging_policy(forest)}, 200, eval_seed=0)["ranging"]
+    assert row["success_rate"] >= 0.95, row

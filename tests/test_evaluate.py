@@ -155,7 +155,8 @@ def test_eval_json_schema(tiny_run, tmp_path):
     report = json.loads((tmp_path / "r" / "eval.json").read_text())
     assert report["schema_version"] == 1 and report["episodes"] == 20
     assert report["env_overrides"] == {"num_trees": 5}
-    assert set(report["policies"]) == {"agent", "random", "chemotaxis", "chemotaxis_avoid", "gradient", "oracle"}
+    searchers = {"random", "chemotaxis", "chemotaxis_avoid", "gradient", "ranging", "oracle"}
+    assert set(report["policies"]) == {"agent"} | searchers
     for row in report["policies"].values():
         for key in (
             "success_rate",

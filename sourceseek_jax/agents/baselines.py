@@ -159,6 +159,111 @@ def gradient_policy(
     return FunctionPolicy(init=init, act=act)
 
 
+def signal_range(signal: jax.Array, config: EnvConfig) -> jax.Array:
+    """The distance the ideal sensor's reading implies: S = 1 / (a2 d + c) solved for d (>= 0)."""
+    return jnp.maximum((1.0 / jnp.maximum(signal, 1e-9) - config.signal_offset) / config.signal_gain, 0.0)
+
+
+def fit_source(positions: jax.Array, ranges: jax.Array, weights: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The point whose distances to ``positions`` best match ``ranges``: linear least squares.
+
+    Each reading says |p_i - s|^2 = r_i^2; subtracting their weighted mean
+    removes |s|^2 and leaves equations linear in s, -2 (p_i - p_mean) . s =
+    (r_i^2 - |p_i|^2) - mean(r^2 - |p|^2).  Three readings from points not on
+    one line determine s exactly.
+
+    Args:
+      positions: (K, D) where each reading was taken.
+      ranges: (K,) distance each reading implies.
+      weights: (K,) 1 for a reading to use, 0 for an empty slot.
+
+    Returns:
+      The estimate (D,), and whether the readings determine it (their
+      positions span every direction by more than a few centimetres).
+    """
+    w = weights / jnp.maximum(jnp.sum(weights), 1e-9)
+    mean_p = w @ positions
+    rhs = ranges**2 - jnp.sum(positions**2, axis=-1)
+    a = -2.0 * (positions - mean_p)
+    b = rhs - w @ rhs
+    normal = (a * w[:, None]).T @ a
+    estimate = jnp.linalg.solve(normal + 1e-9 * jnp.eye(a.shape[-1]), (a * w[:, None]).T @ b)
+    spread = jnp.linalg.eigvalsh(normal)[0]  # 4 x the least variance of the positions
+    return estimate, (spread > 4 * 0.05**2) & jnp.all(jnp.isfinite(estimate))
+
+
+@struct.dataclass
+class RangingMemory:
+    """What the ranging searcher keeps: where it has been (by dead reckoning) and what it read there."""
+
+    pos: jax.Array  # (2,) horizontal position from the start, integrated from the velocity, m
+    velocity: jax.Array  # (2,) horizontal velocity the last observation gave, m/s
+    positions: jax.Array  # (K, 2) ring of past positions
+    ranges: jax.Array  # (K,) horizontal range to the source each reading implies
+    count: jax.Array  # () int32 readings stored so far
+    heading: jax.Array  # () int32 first heading of the exploration (slot in HORIZONTAL)
+    estimate: jax.Array  # (2,) the last fit that the readings determined
+    fitted: jax.Array  # () bool: there has been one
+
+
+def ranging_policy(config: EnvConfig, memory_size: int = 128, explore_steps: int = 3) -> FunctionPolicy:
+    """Inverts the sensor model to distances and fits the source's position by least squares.
+
+    It knows its horizontal position only by integrating its observed
+    velocity from the start (the observation holds no position), turns each
+    reading into the horizontal distance the ideal sensor implies (its
+    altitude is observed; the source's height is the task's
+    ``source_height_m``), and refits the source over its last
+    ``memory_size`` readings every step (``fit_source``), keeping the last
+    fit the readings determined.  Until there is one it explores: ``explore_steps`` steps along one heading,
+    then along the perpendicular one.  With a fit it flies the horizontal
+    action that closes most of the gap to the estimate among those whose
+    corridor the depth ring shows free, as the oracle does with the true
+    position.
+    """
+    lay = observation.layout(config)
+    horizontal = jnp.asarray(HORIZONTAL)
+    dirs = jnp.asarray(DIRECTIONS)[HORIZONTAL][:, :2]  # (4, 2)
+    dt = config.control_period_s
+
+    def init(key):
+        return RangingMemory(
+            pos=jnp.zeros(2),
+            velocity=jnp.zeros(2),
+            positions=jnp.zeros((memory_size, 2)),
+            ranges=jnp.zeros(memory_size),
+            count=jnp.zeros((), jnp.int32),
+            heading=jax.random.randint(key, (), 0, 4),
+            estimate=jnp.zeros(2),
+            fitted=jnp.zeros((), bool),
+        )
+
+    def act(memory: RangingMemory, obs, key):
+        velocity = obs[lay["velocity"]][:2]
+        pos = memory.pos + 0.5 * (memory.velocity + velocity) * dt  # trapezoid over the last step
+        altitude = obs[lay["altitude"]][0]
+        d = signal_range(obs[lay["signal"]][0], config)
+        horizontal_range = jnp.sqrt(jnp.maximum(d**2 - (altitude - config.source_height_m) ** 2, 0.0))
+        slot = memory.count % memory_size
+        positions = memory.positions.at[slot].set(pos)
+        ranges = memory.ranges.at[slot].set(horizontal_range)
+        count = memory.count + 1
+        weights = (jnp.arange(memory_size) < count).astype(jnp.float32)
+        estimate, determined = fit_source(positions, ranges, weights)
+        estimate = jnp.where(determined, estimate, memory.estimate)
+        fitted = memory.fitted | determined
+        progress = dirs @ (estimate - pos)
+        free = horizontal_clearance(obs, config) >= _CLEARANCE_M
+        toward = jnp.argmax(jnp.where(free, progress, progress - 1e6))
+        exploring = (memory.heading + (count > explore_steps)) % 4
+        explore = jnp.where(free[exploring], exploring, jnp.argmax(free))
+        action = horizontal[jnp.where(fitted & (count > explore_steps), toward, explore)]
+        new = RangingMemory(pos, velocity, positions, ranges, count, memory.heading, estimate, fitted)
+        return action.astype(jnp.int32), new
+
+    return FunctionPolicy(init=init, act=act)
+
+
 def oracle_policy(config: EnvConfig) -> FunctionPolicy:
     """Knows the source: flies the horizontal axis that closes most of the gap, with avoidance."""
     dirs = jnp.asarray(DIRECTIONS)[HORIZONTAL]  # (4, 3)
@@ -180,5 +285,6 @@ def baseline_policies(config: EnvConfig) -> dict[str, FunctionPolicy]:
         "chemotaxis": chemotaxis_policy(config),
         "chemotaxis_avoid": chemotaxis_policy(config, avoid=True),
         "gradient": gradient_policy(config),
+        "ranging": ranging_policy(config),
         "oracle": oracle_policy(config),
     }
