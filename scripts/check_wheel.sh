@@ -7,10 +7,21 @@ PY=${1:-python3}
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
 WORK=$(mktemp -d)
 trap 'rm -rf "$WORK"' EXIT
-"$PY" -m pip wheel -qq --no-deps -w "$WORK/dist" "$ROOT"
+# Built from the tracked files alone, as from a fresh clone: a checkout's build/ or
+# egg-info (left by an editable install) can put modules into the wheel that the
+# project's own package list leaves out.
+mkdir "$WORK/src"
+git -C "$ROOT" ls-files -z | (cd "$ROOT" && tar --null -T - -cf -) | tar -xf - -C "$WORK/src"
+"$PY" -m pip wheel -qq --no-deps -w "$WORK/dist" "$WORK/src"
 WHEEL=$(ls "$WORK"/dist/sourceseek_jax-*.whl)
 "$PY" -m zipfile -l "$WHEEL" | grep -q "sourceseek_jax/scenes/quadrotor.xml" \
   || { echo "check_wheel: $WHEEL lacks sourceseek_jax/scenes/quadrotor.xml" >&2; exit 1; }
+# Every module of the checkout's package is in the wheel (a subpackage left out of
+# pyproject.toml's packages would be missing).
+for module in $(cd "$ROOT" && find sourceseek_jax -name "*.py" | sort); do
+  "$PY" -m zipfile -l "$WHEEL" | grep -q "^$module " \
+    || { echo "check_wheel: $WHEEL lacks $module" >&2; exit 1; }
+done
 "$PY" -m venv "$WORK/venv"
 "$WORK/venv/bin/python" -m pip install -qq "$WHEEL"
 cd "$WORK"  # nothing of the checkout is importable from here
@@ -22,7 +33,10 @@ env = ss.SourceSeekEnv(ss.EnvConfig(num_envs=2, num_trees=5))
 vec = ss.AutoResetVecEnv(env)
 states = vec.step(vec.reset(jax.random.split(jax.random.key(0), 2)), jnp.zeros(2, jnp.int32))
 assert states.obs.shape == (2, env.observation_size) and bool(jnp.all(jnp.isfinite(states.obs)))
-print("wheel: one step of 2 worlds from", ss.__path__[0])
+from sourceseek_jax.agents.baselines import baseline_policies
+from sourceseek_jax.agents.dqn.train import make_train
+assert baseline_policies(env.config) and make_train
+print("wheel: one step of 2 worlds from", ss.__path__[0], "and the learner and searchers import")
 PY
 "$WORK/venv/bin/sourceseek-train" --help | grep -q -- "--num-envs"
 "$WORK/venv/bin/sourceseek-evaluate" --help | grep -q -- "--run"
