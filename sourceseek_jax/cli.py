@@ -31,6 +31,9 @@ class Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
+#: The training command's name in its help and its errors.
+PROG = "train.py"
+
 #: Short spellings of some config flags.
 FLAG_ALIASES = {"scene_path": ("--scene",)}
 
@@ -71,7 +74,7 @@ CONFIG_SECTIONS = (("env", EnvConfig, "world (EnvConfig)"), ("train", TrainConfi
 def build_parser(defaults: Config) -> Parser:
     """The parser, with every config field as a flag showing its default."""
     parser = Parser(
-        prog="train.py",
+        prog=PROG,
         description="Train a DQN drone to find a heat source in batched MJX forest worlds.",
         allow_abbrev=False,
     )

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from sourceseek_jax.agents.baselines import baseline_policies
-from sourceseek_jax.agents.policy import FunctionPolicy, Policy
+from sourceseek_jax.agents.policy import FunctionPolicy, Policy, what_it_sees
 from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.env import SourceSeekEnv
 from sourceseek_jax.files import write_atomic
@@ -58,8 +58,7 @@ def rollout(env: SourceSeekEnv, policy: Policy, keys: jax.Array, record_path: bo
 
     def advance(states, memory, done, t):
         act_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(policy_keys, t)
-        seen = states if policy.privileged else states.obs
-        actions, new_memory = jax.vmap(policy.act)(memory, seen, act_keys)
+        actions, new_memory = jax.vmap(policy.act)(memory, what_it_sees(policy, states), act_keys)
         stepped = jax.vmap(env.step)(states, actions)
         new_states = jax.tree.map(keep(done), stepped, states)
         new_memory = jax.tree.map(keep(done), new_memory, memory)
@@ -170,7 +169,7 @@ def _switched(policies: list[Policy], index: jax.Array) -> FunctionPolicy:
     def act(memory, state, key):
         def branch(p):
             def run(memory, state, key):
-                action, memory = p.act(memory, state if p.privileged else state.obs, key)
+                action, memory = p.act(memory, what_it_sees(p, state), key)
                 return jnp.asarray(action, jnp.int32), memory
 
             return run

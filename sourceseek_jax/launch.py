@@ -14,12 +14,10 @@ import sys
 import time
 from pathlib import Path
 
-from sourceseek_jax.cli import flag, parse_args
+from sourceseek_jax.cli import PROG, flag, parse_args
 from sourceseek_jax.config import Config
 from sourceseek_jax.errors import EXIT_USAGE, UsageError, report
 from sourceseek_jax.runs import load_run_config, prepare_run_dir, run_dir_of
-
-PROG = "train.py"
 
 
 class _Interrupt:

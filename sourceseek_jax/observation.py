@@ -66,14 +66,15 @@ class Term:
     ring: bool = False
 
 
-def _log_signal(s: jax.Array) -> jax.Array:
+def log_signal(s: jax.Array) -> jax.Array:
+    """log S, floored so a zero reading stays finite."""
     # log S turns the 1/(a d + c) signal into a smooth function of distance.
     return jnp.log(jnp.maximum(s, 1e-6))
 
 
 def _encode_signal_history(parts: dict, cfg: EnvConfig) -> jax.Array:
     # The differences between consecutive log readings carry the gradient.
-    log_s = _log_signal(jnp.concatenate([parts["signal"], parts["signal_history"]], axis=-1))
+    log_s = log_signal(jnp.concatenate([parts["signal"], parts["signal_history"]], axis=-1))
     return jnp.concatenate([log_s[..., 1:], 10.0 * (log_s[..., :-1] - log_s[..., 1:])], axis=-1)
 
 
@@ -93,7 +94,7 @@ TERMS: tuple[Term, ...] = (
         lambda r, cfg: r.signal[None],
         "heat signal now",
         "1",
-        encode=lambda parts, cfg: _log_signal(parts["signal"]),
+        encode=lambda parts, cfg: log_signal(parts["signal"]),
     ),
     Term(
         "signal_history",

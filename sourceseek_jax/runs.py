@@ -2,8 +2,8 @@
 
 A run directory holds ``config.json`` (the whole ``Config``),
 ``metrics.jsonl``, the plots and ``checkpoints/``.  ``load_run`` is the one
-way back from a directory to a trainer and its restored state (``evaluate``,
-``render`` and the tests use it).  Errors are ``UsageError`` (the directory)
+way back from a directory to a trainer and its restored state (``evaluate``
+and the tests use it).  Errors are ``UsageError`` (the directory)
 or ``CheckpointError`` (its checkpoints), each one line.
 """
 
@@ -58,7 +58,7 @@ def write_config(run_dir: Path, config: Config) -> None:
 
 def checkpoint_bytes(config: Config) -> int:
     """About what one checkpoint takes on disk: the replay dominates."""
-    from sourceseek_jax import observation, replay  # import JAX: only once the input is checked
+    from sourceseek_jax import observation, replay  # they import JAX (the mesh has been chosen by now)
 
     per_transition = replay.transition_bytes(observation.size(config.env))
     worlds = config.env.num_envs * 4096  # world states and forests, generously
@@ -67,13 +67,14 @@ def checkpoint_bytes(config: Config) -> int:
 
 def check_free_space(config: Config, directory: Path, flag: str) -> None:
     """A ``UsageError`` when ``directory``'s disk cannot hold the checkpoints the run keeps."""
-    need = (config.train.keep_checkpoints + 1) * checkpoint_bytes(config)  # +1: the one being written
+    one = checkpoint_bytes(config)
+    need = (config.train.keep_checkpoints + 1) * one  # +1: the one being written
     free = shutil.disk_usage(directory).free
     if free < need:
         raise UsageError(
             f"{flag} {directory}: {free / 2**20:.0f} MiB free, the run's checkpoints need about "
             f"{need / 2**20:.0f} MiB (keep_checkpoints + 1 = {config.train.keep_checkpoints + 1} of "
-            f"{checkpoint_bytes(config) / 2**20:.0f} MiB)"
+            f"{one / 2**20:.0f} MiB)"
         )
 
 

@@ -15,10 +15,9 @@ from sourceseek_jax import distributed, observation
 from sourceseek_jax import replay as replay_lib
 from sourceseek_jax.agents.dqn.train import Trainer, make_train
 from sourceseek_jax.checkpoint import Checkpointer, CheckpointError
+from sourceseek_jax.cli import PROG
 from sourceseek_jax.config import Config
 from sourceseek_jax.errors import report
-
-PROG = "train.py"
 
 #: Fields of metrics.jsonl that measure wall-clock time; the only ones that
 #: differ between two runs of the same config and seed on the same machine.

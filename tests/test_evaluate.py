@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from sourceseek_jax.agents.baselines import baseline_policies
+from sourceseek_jax.agents.policy import what_it_sees
 from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.env import SourceSeekEnv
 from sourceseek_jax.evaluate import eval_keys, rollout, summarize, wilson_interval
@@ -82,7 +83,7 @@ def _fly(env, policy, states):
     def body(carry, t):
         states, memory, done, success = carry
         keys = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(jax.random.key(t), jnp.arange(n))
-        actions, memory = jax.vmap(policy.act)(memory, states if policy.privileged else states.obs, keys)
+        actions, memory = jax.vmap(policy.act)(memory, what_it_sees(policy, states), keys)
         stepped = jax.vmap(env.step)(states, actions)
         success = jnp.where(done, success, stepped.metrics["success"])
         done = done | stepped.terminated | stepped.truncated

@@ -87,10 +87,9 @@ class GradientMemory:
 
     heading: jax.Array  # () int32: slot in HORIZONTAL of the leg being flown
     base: jax.Array  # () int32: heading of the first leg in a row that failed
-    leg_step: jax.Array  # () int32: steps flown on this leg
+    leg_step: jax.Array  # () int32: steps flown on this leg; -1 before the first step
     leg_start: jax.Array  # () float32: averaged log signal once the leg had settled
     failures: jax.Array  # () int32: legs in a row that did not raise the signal
-    started: jax.Array  # () bool
 
 
 #: After the n-th failed leg in a row, the heading relative to the first one that failed:
@@ -122,16 +121,15 @@ def gradient_policy(
 
     def averaged_log_signal(obs):
         readings = jnp.concatenate([obs[lay["signal"]], obs[lay["signal_history"]]])[:window]
-        return jnp.mean(jnp.log(jnp.maximum(readings, 1e-6)))
+        return jnp.mean(observation.log_signal(readings))
 
     def init(key):
         heading = jax.random.randint(key, (), 0, 4)
-        zero = jnp.zeros((), jnp.int32)
-        return GradientMemory(heading, heading, zero, jnp.zeros(()), zero, jnp.zeros((), bool))
+        return GradientMemory(heading, heading, jnp.int32(-1), jnp.zeros(()), jnp.zeros((), jnp.int32))
 
     def act(memory: GradientMemory, obs, key):
         now = averaged_log_signal(obs)
-        step = jnp.where(memory.started, memory.leg_step + 1, 0)
+        step = memory.leg_step + 1
         leg_start = jnp.where(step == settle_steps, now, memory.leg_start)
         judged = step >= settle_steps + leg_steps
         rose = now > leg_start
@@ -147,7 +145,6 @@ def gradient_policy(
             leg_step=jnp.where(kept, settle_steps, jnp.where(turned, 0, step)),
             leg_start=jnp.where(kept, now, leg_start),
             failures=failures,
-            started=jnp.ones((), bool),
         )
         slot = heading
         if avoid:
@@ -157,6 +154,12 @@ def gradient_policy(
         return horizontal[slot].astype(jnp.int32), memory
 
     return FunctionPolicy(init=init, act=act)
+
+
+def _toward(offset: jax.Array, free: jax.Array) -> jax.Array:
+    """The slot of the horizontal action that closes most of ``offset`` (2,), among the ``free`` (4,) ones if any."""
+    progress = jnp.asarray(DIRECTIONS)[HORIZONTAL][:, :2] @ offset
+    return jnp.argmax(jnp.where(free, progress, progress - 1e6))
 
 
 def signal_range(signal: jax.Array, config: EnvConfig) -> jax.Array:
@@ -223,7 +226,6 @@ def ranging_policy(config: EnvConfig, memory_size: int = 128, explore_steps: int
     """
     lay = observation.layout(config)
     horizontal = jnp.asarray(HORIZONTAL)
-    dirs = jnp.asarray(DIRECTIONS)[HORIZONTAL][:, :2]  # (4, 2)
     dt = config.control_period_s
 
     def init(key):
@@ -252,9 +254,8 @@ def ranging_policy(config: EnvConfig, memory_size: int = 128, explore_steps: int
         estimate, determined = fit_source(positions, ranges, weights)
         estimate = jnp.where(determined, estimate, memory.estimate)
         fitted = memory.fitted | determined
-        progress = dirs @ (estimate - pos)
         free = horizontal_clearance(obs, config) >= _CLEARANCE_M
-        toward = jnp.argmax(jnp.where(free, progress, progress - 1e6))
+        toward = _toward(estimate - pos, free)
         exploring = (memory.heading + (count > explore_steps)) % 4
         explore = jnp.where(free[exploring], exploring, jnp.argmax(free))
         action = horizontal[jnp.where(fitted & (count > explore_steps), toward, explore)]
@@ -266,14 +267,12 @@ def ranging_policy(config: EnvConfig, memory_size: int = 128, explore_steps: int
 
 def oracle_policy(config: EnvConfig) -> FunctionPolicy:
     """Knows the source: flies the horizontal axis that closes most of the gap, with avoidance."""
-    dirs = jnp.asarray(DIRECTIONS)[HORIZONTAL]  # (4, 3)
     horizontal = jnp.asarray(HORIZONTAL)
 
     def act(state, key):
-        to_source = state.source_pos - state.data.qpos[:3]
-        progress = dirs[:, :2] @ to_source[:2]
+        to_source = state.source_pos[:2] - state.data.qpos[:2]
         free = horizontal_clearance(state.obs, config) >= _CLEARANCE_M
-        return horizontal[jnp.argmax(jnp.where(free, progress, progress - 1e6))]
+        return horizontal[_toward(to_source, free)]
 
     return memoryless(act, privileged=True)
 

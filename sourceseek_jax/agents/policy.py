@@ -42,6 +42,11 @@ class FunctionPolicy:
     privileged: bool = False
 
 
+def what_it_sees(policy: Policy, state) -> Any:
+    """What ``policy`` is given of a world (or a batch): its ``EnvState`` if privileged, else the observation."""
+    return state if policy.privileged else state.obs
+
+
 def memoryless(act: Callable[[Any, jax.Array], jax.Array], privileged: bool = False) -> FunctionPolicy:
     """A policy that remembers nothing: ``act(observation, key) -> action``."""
     return FunctionPolicy(
