@@ -14,12 +14,15 @@ mkdir "$WORK/src"
 git -C "$ROOT" ls-files -z | (cd "$ROOT" && tar --null -T - -cf -) | tar -xf - -C "$WORK/src"
 "$PY" -m pip wheel -qq --no-deps -w "$WORK/dist" "$WORK/src"
 WHEEL=$(ls "$WORK"/dist/sourceseek_jax-*.whl)
-"$PY" -m zipfile -l "$WHEEL" | grep -q "sourceseek_jax/scenes/quadrotor.xml" \
+# The wheel's file list, read once: grep -q on a pipe would stop reading early and,
+# under pipefail, fail the check with the lister's broken pipe.
+"$PY" -m zipfile -l "$WHEEL" > "$WORK/contents"
+grep -q "sourceseek_jax/scenes/quadrotor.xml" "$WORK/contents" \
   || { echo "check_wheel: $WHEEL lacks sourceseek_jax/scenes/quadrotor.xml" >&2; exit 1; }
 # Every module of the checkout's package is in the wheel (a subpackage left out of
 # pyproject.toml's packages would be missing).
 for module in $(cd "$ROOT" && find sourceseek_jax -name "*.py" | sort); do
-  "$PY" -m zipfile -l "$WHEEL" | grep -q "^$module " \
+  grep -q "^$module " "$WORK/contents" \
     || { echo "check_wheel: $WHEEL lacks $module" >&2; exit 1; }
 done
 "$PY" -m venv "$WORK/venv"
