@@ -1,12 +1,17 @@
-"""Greedy evaluation on held-out worlds, against the classical baselines.
+"""Greedy evaluation on held-out worlds, against the classical searchers.
 
-``python -m sourceseek_jax.evaluate --run runs/<name>`` restores the run's
-latest checkpoint, flies ``--episodes`` held-out worlds with the greedy agent
-and with every baseline (the same worlds for all), prints a table and writes
-``eval.json`` (and, with ``--plots``, two PNGs) into the run directory.
+``python -m sourceseek_jax.evaluate --run runs/<name> --split test`` restores
+the run's latest checkpoint, flies ``--episodes`` held-out worlds with the
+greedy agent (each seed of a ``--num-seeds`` run) and with every searcher
+(the same worlds for all), prints a table and writes ``eval.json`` (and, with
+``--plots``, trajectories.png) into the run directory.  ``--sweep NAME`` flies
+them over a range of one world setting instead and writes a table and a PNG.
 
-Evaluation worlds come from ``fold_in(key(eval_seed), EVAL_DOMAIN)``; training
-worlds from ``key(seed)``: different streams, checked by a test.
+Worlds come in three disjoint key domains: training worlds from
+``key(seed)``; held-out worlds from ``fold_in(key(eval_seed), domain)`` with
+one domain for the ``val`` split (for tuning, and the learning curve of
+training) and another for ``test`` (for reported figures).  A test checks that
+no reset key is shared.
 """
 
 from __future__ import annotations
@@ -29,14 +34,25 @@ from sourceseek_jax.files import write_atomic
 
 PROG = "evaluate"
 
-EVAL_DOMAIN = 0x5EED_E7A1 % (2**31)
-SCHEMA_VERSION = 1
+#: The key domain of each held-out split.  ``val`` holds the worlds the presets
+#: were tuned on; ``test`` worlds are for the figures that are reported.
+SPLITS = {"val": 0x5EED_E7A1 % (2**31), "test": 0x7E57_0B5D % (2**31)}
+SCHEMA_VERSION = 2
 OUTCOMES = ("success", "collision", "timeout")
 
+#: ``--sweep NAME``: the world setting it varies and its values.
+SWEEPS = {
+    "noise": ("signal_noise_std", (0.0, 0.02, 0.05, 0.1, 0.15)),
+    "occlusion": ("los_attenuation", (1.0, 0.8, 0.6)),
+    "speed": ("source_speed_mps", (0.0, 0.5, 1.0)),
+    "arena": ("arena_size_m", (40.0, 60.0, 100.0)),
+    "trees": ("num_trees", (0, 20, 40, 80)),
+}
 
-def eval_keys(eval_seed: int, episodes: int) -> jax.Array:
-    """Reset keys of the held-out worlds."""
-    return jax.random.split(jax.random.fold_in(jax.random.key(eval_seed), EVAL_DOMAIN), episodes)
+
+def eval_keys(split: str, eval_seed: int, episodes: int) -> jax.Array:
+    """Reset keys of the held-out worlds of ``split`` (``val`` or ``test``)."""
+    return jax.random.split(jax.random.fold_in(jax.random.key(eval_seed), SPLITS[split]), episodes)
 
 
 def rollout(env: SourceSeekEnv, policy: Policy, keys: jax.Array, record_path: bool = False):
@@ -138,8 +154,10 @@ def summarize(result: dict) -> dict:
     return row
 
 
-def evaluate_policies(env_config: EnvConfig, policies: dict[str, Policy], episodes: int, eval_seed: int) -> dict:
-    """Summaries of every policy on the same held-out worlds.
+def evaluate_policies(
+    env_config: EnvConfig, policies: dict[str, Policy], episodes: int, eval_seed: int = 0, split: str = "val"
+) -> dict:
+    """Summaries of every policy on the same held-out worlds (``episodes`` of ``split``).
 
     Policies whose memories have the same structure and shapes share one compiled
     rollout: the policy is picked by an index (``lax.switch``), so the world's
@@ -147,7 +165,7 @@ def evaluate_policies(env_config: EnvConfig, policies: dict[str, Policy], episod
     once per policy.
     """
     env = SourceSeekEnv(env_config)
-    keys = eval_keys(eval_seed, episodes)
+    keys = eval_keys(split, eval_seed, episodes)
     groups: dict = {}
     for name, policy in policies.items():
         memory = jax.eval_shape(policy.init, keys[0])
@@ -181,6 +199,24 @@ def _switched(policies: list[Policy], index: jax.Array) -> FunctionPolicy:
     )
 
 
+#: The figures of a row that ``seed_spread`` gives a mean and a spread of.
+SPREAD_FIELDS = ("success_rate", "collision_rate", "timeout_rate", "mean_steps_to_source", "path_efficiency")
+
+
+def seed_spread(rows: list[dict]) -> dict:
+    """Each figure of ``SPREAD_FIELDS`` over the seeds' rows: its mean, sample std (0 for one seed) and values."""
+    out = {}
+    for field in SPREAD_FIELDS:
+        values = [r[field] for r in rows]
+        known = np.array([v for v in values if v is not None], np.float64)
+        out[field] = {
+            "mean": float(known.mean()) if known.size else None,
+            "std": float(known.std(ddof=1)) if known.size > 1 else 0.0,
+            "per_seed": values,
+        }
+    return out
+
+
 def format_table(rows: dict) -> str:
     head = f"{'policy':<18}{'success':>20}{'collision':>20}{'timeout':>9}{'mean st':>9}{'median st':>10}{'path eff':>9}"
     lines = [head, "-" * len(head)]
@@ -201,82 +237,189 @@ def format_table(rows: dict) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None) -> int:
+def format_spread(name: str, spread: dict) -> str:
+    """One line: each figure's mean +- std over the seeds."""
+
+    def part(field, fmt):
+        f = spread[field]
+        return "-" if f["mean"] is None else f"{format(f['mean'], fmt)} +- {format(f['std'], fmt)}"
+
+    seeds = len(spread["success_rate"]["per_seed"])
+    return (
+        f"{name} over {seeds} seeds (mean +- std): success {part('success_rate', '.3f')}, "
+        f"collision {part('collision_rate', '.3f')}, timeout {part('timeout_rate', '.3f')}, "
+        f"mean steps {part('mean_steps_to_source', '.1f')}, path eff {part('path_efficiency', '.3f')}"
+    )
+
+
+def format_sweep(sweep: dict) -> str:
+    """The sweep's success and collision rates, a row per policy and a column per value."""
+    values = sweep["values"]
+    width = max(len(n) for n in sweep["success_rate"]) + 2
+    lines = []
+    for field in ("success_rate", "collision_rate"):
+        lines.append(f"{field} against {sweep['field']}")
+        lines.append(f"{'policy':<{width}}" + "".join(f"{v:>9g}" for v in values))
+        for name, rates in sweep[field].items():
+            lines.append(f"{name:<{width}}" + "".join(f"{r:>9.3f}" for r in rates))
+    return "\n".join(lines)
+
+
+def agent_policies(run, seeds: int) -> dict[str, Policy]:
+    """The greedy agent of each seed: ``agent``, or ``agent/seed<i>`` for a ``--num-seeds`` run."""
     from sourceseek_jax.agents.dqn.networks import make_policy
+
+    if seeds == 1:
+        return {"agent": make_policy(run.trainer.network, run.params(0))}
+    return {f"agent/seed{i}": make_policy(run.trainer.network, run.params(i)) for i in range(seeds)}
+
+
+def _pick(policies: dict, wanted: list[str]) -> dict:
+    """The policies named in ``wanted`` (``agent`` stands for every seed's agent), in their own order."""
+    return {n: p for n, p in policies.items() if n.split("/")[0] in wanted}
+
+
+def main(argv=None) -> int:
     from sourceseek_jax.checkpoint import CheckpointError
     from sourceseek_jax.cli import Parser, add_config_flags
     from sourceseek_jax.errors import UsageError, report
     from sourceseek_jax.runs import load_run
 
+    searchers = list(baseline_policies(EnvConfig(num_trees=0)))
+    names = ["agent", *searchers]
     parser = Parser(prog="python -m sourceseek_jax.evaluate", description=__doc__.splitlines()[0])
     parser.add_argument("--run", required=True, help="run directory with checkpoints")
+    parser.add_argument(
+        "--split",
+        choices=tuple(SPLITS),
+        default="val",
+        help="held-out worlds: val (default) for tuning, test for the figures you report",
+    )
     parser.add_argument("--episodes", type=int, default=1000, help="held-out worlds per policy (default: 1000)")
     parser.add_argument("--eval-seed", type=int, default=0, help="seed of the held-out worlds (default: 0)")
-    parser.add_argument("--seed-index", type=int, default=0, help="which seed of a --num-seeds run (default: 0)")
-    parser.add_argument("--plots", action="store_true", help="also write trajectories.png and success_vs_trees.png")
-    parser.add_argument("--sweep-episodes", type=int, default=300, help="worlds per tree count in the sweep plot")
-    parser.add_argument("--no-baselines", action="store_true", help="evaluate the agent only")
+    parser.add_argument(
+        "--policies",
+        default=",".join(names),
+        help=f"comma-separated policies to fly, of: {', '.join(names)} (default: all)",
+    )
+    parser.add_argument(
+        "--sweep",
+        choices=tuple(SWEEPS),
+        help="fly every policy over one world setting's range and write sweep_<name>.json and .png: "
+        + "; ".join(f"{k}: {f} in {', '.join(f'{v:g}' for v in vs)}" for k, (f, vs) in SWEEPS.items()),
+    )
+    parser.add_argument("--plots", action="store_true", help="also write trajectories.png")
     worlds = parser.add_argument_group("world overrides (not given: the run's own value; shown: EnvConfig's default)")
     add_config_flags(worlds, EnvConfig, EnvConfig(), "env", skip=("num_envs", "scene_path"))
     try:
         args = parser.parse_args(argv)
         if args.episodes < 1:
             raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
+        wanted = [n.strip() for n in args.policies.split(",") if n.strip()]
+        unknown = [n for n in wanted if n not in names]
+        if unknown or not wanted:
+            raise UsageError(
+                f"--policies: unknown policy {unknown[0] if unknown else '(none)'}; allowed: {', '.join(names)}"
+            )
         run_dir = Path(args.run)
         if not (run_dir / "checkpoints").is_dir():
             raise UsageError(f"--run {run_dir}: no checkpoints directory there")
         run = load_run(run_dir)
-        if not 0 <= args.seed_index < run.config.train.num_seeds:
-            raise UsageError(
-                f"--seed-index must be 0 to {run.config.train.num_seeds - 1} for this run, got {args.seed_index}"
-            )
         overrides = {k.split(".", 1)[1]: v for k, v in vars(args).items() if k.startswith("env.")}
         env_config = dataclasses.replace(run.config.env, **overrides)
+        if args.sweep:
+            field, values = SWEEPS[args.sweep]
+            if field in overrides:
+                raise UsageError(f"--sweep {args.sweep} varies --{field.replace('_', '-')}; do not also pin it")
+            sweep_configs = {v: _replaced(env_config, field, v, args.sweep) for v in values}
     except (UsageError, ValueError, CheckpointError) as err:
         return report(PROG, err)
 
-    epoch = run.epoch
-    policies = {"agent": make_policy(run.trainer.network, run.params(args.seed_index))}
-    if not args.no_baselines:
-        policies.update(baseline_policies(env_config))
-    rows = evaluate_policies(env_config, policies, args.episodes, args.eval_seed)
-    print(
-        f"run {run_dir}, checkpoint after epoch {epoch}, {args.episodes} held-out worlds (eval seed {args.eval_seed})"
-    )
-    print(format_table(rows))
-    summary = {
+    seeds = run.config.train.num_seeds
+    agents = agent_policies(run, seeds) if "agent" in wanted else {}
+    where = f"{args.episodes} {args.split} worlds (eval seed {args.eval_seed})"
+    print(f"run {run_dir}, checkpoint after epoch {run.epoch}, {where}")
+    common = {
         "schema_version": SCHEMA_VERSION,
         "run": str(run_dir),
-        "checkpoint_epoch": epoch,
+        "checkpoint_epoch": run.epoch,
+        "split": args.split,
         "episodes": args.episodes,
         "eval_seed": args.eval_seed,
+        "num_seeds": seeds,
         "env_overrides": overrides,
-        "policies": rows,
     }
+    if args.sweep:
+        sweep = run_sweep(sweep_configs, agents, wanted, args.episodes, args.eval_seed, args.split, field)
+        print(format_sweep(sweep))
+        from sourceseek_jax.plots import plot_sweep
+
+        summary = {**common, "sweep": args.sweep, **sweep}
+        summary["plot"] = str(plot_sweep(sweep, run_dir / f"sweep_{args.sweep}.png"))
+        out = write_atomic(run_dir / f"sweep_{args.sweep}.json", json.dumps(summary, indent=2) + "\n")
+        print(f"wrote {out} and {summary['plot']}")
+        return 0
+
+    policies = {**agents, **_pick(baseline_policies(env_config), wanted)}
+    rows = evaluate_policies(env_config, policies, args.episodes, args.eval_seed, args.split)
+    print(format_table(rows))
+    summary = {**common, "policies": rows}
+    if len(agents) > 1:
+        summary["agent_over_seeds"] = seed_spread([rows[n] for n in agents])
+        print(format_spread("agent", summary["agent_over_seeds"]))
     if args.plots:
-        from sourceseek_jax.plots import plot_success_vs_trees, plot_trajectories
+        from sourceseek_jax.plots import plot_trajectories
 
         env = SourceSeekEnv(env_config)
-        keys = eval_keys(args.eval_seed, 4)
+        keys = eval_keys(args.split, args.eval_seed, 4)
+        shown = {n: p for n, p in policies.items() if not n.startswith("agent/") or n == "agent/seed0"}
         paths = {
             name: jax.device_get(jax.jit(lambda k, p=p: rollout(env, p, k, record_path=True))(keys))
-            for name, p in policies.items()
+            for name, p in shown.items()
         }
         worlds = jax.device_get(jax.vmap(env.reset)(keys))
         summary["plots"] = [str(plot_trajectories(env_config, worlds, paths, run_dir / "trajectories.png"))]
-        sweep = {}
-        for trees in (0, 20, 40, 80):
-            cfg_t = dataclasses.replace(env_config, num_trees=trees)
-            sweep_policies = {"agent": policies["agent"]}
-            if not args.no_baselines:
-                sweep_policies.update(baseline_policies(cfg_t))
-            rows_t = evaluate_policies(cfg_t, sweep_policies, args.sweep_episodes, args.eval_seed)
-            sweep[trees] = {k: v["success_rate"] for k, v in rows_t.items()}
-        summary["success_vs_trees"] = sweep
-        summary["plots"].append(str(plot_success_vs_trees(sweep, run_dir / "success_vs_trees.png")))
     out = write_atomic(run_dir / "eval.json", json.dumps(summary, indent=2) + "\n")
     print(f"wrote {out}")
     return 0
+
+
+def _replaced(env_config: EnvConfig, field: str, value, sweep: str) -> EnvConfig:
+    try:
+        return dataclasses.replace(env_config, **{field: value})
+    except ValueError as err:
+        raise ValueError(f"--sweep {sweep}: {field}={value:g} does not fit this run's worlds: {err}") from None
+
+
+def run_sweep(configs: dict, agents: dict, wanted: list[str], episodes: int, eval_seed: int, split: str, field: str):
+    """Every policy's success and collision rates at each of ``configs`` (value -> EnvConfig).
+
+    The searchers are rebuilt for each value (they are given the task's
+    constants); the agent of a ``--num-seeds`` run is reported as its mean
+    over seeds, with each seed's rates under ``per_seed``.
+    """
+    success: dict = {}
+    collision: dict = {}
+    per_seed: dict = {}
+    for cfg in configs.values():
+        policies = {**agents, **_pick(baseline_policies(cfg), wanted)}
+        rows = evaluate_policies(cfg, policies, episodes, eval_seed, split)
+        if len(agents) > 1:
+            for name in agents:
+                per_seed.setdefault(name, {"success_rate": [], "collision_rate": []})
+                for k in ("success_rate", "collision_rate"):
+                    per_seed[name][k].append(rows[name][k])
+            spread = seed_spread([rows[n] for n in agents])
+            rows = {"agent": {k: spread[k]["mean"] for k in ("success_rate", "collision_rate")}} | {
+                n: r for n, r in rows.items() if n not in agents
+            }
+        for name, r in rows.items():
+            success.setdefault(name, []).append(r["success_rate"])
+            collision.setdefault(name, []).append(r["collision_rate"])
+    out = {"field": field, "values": list(configs), "success_rate": success, "collision_rate": collision}
+    if per_seed:
+        out["agent_per_seed"] = per_seed
+    return out
 
 
 if __name__ == "__main__":

@@ -87,22 +87,24 @@ def plot_trajectories(env_config, worlds, paths: dict, path: Path) -> Path:
     return _save(fig, path)
 
 
-def plot_success_vs_trees(sweep: dict, path: Path) -> Path:
-    """Success rate against the number of trees, one line per policy."""
+def plot_sweep(sweep: dict, path: Path) -> Path:
+    """Success and collision rates against the swept world setting, one line per policy."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    trees = sorted(sweep)
-    names = list(sweep[trees[0]])
-    fig, ax = plt.subplots(figsize=(5.5, 3.6), dpi=110)
-    for name in names:
-        ax.plot(trees, [sweep[t][name] for t in trees], "o-", label=name)
-    ax.set_xlabel("trees in the 40 m x 40 m arena")
-    ax.set_ylabel("success rate")
-    ax.set_ylim(-0.02, 1.02)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
+    values = sweep["values"]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), dpi=110)
+    for ax, field, label in zip(
+        axes, ("success_rate", "collision_rate"), ("success rate", "collision rate"), strict=True
+    ):
+        for name, rates in sweep[field].items():
+            ax.plot(values, rates, "o-", lw=2.2 if name == "agent" else 1.2, label=name)
+        ax.set_xlabel(sweep["field"])
+        ax.set_ylabel(label)
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
     fig.tight_layout()
     return _save(fig, path)

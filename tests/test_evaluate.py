@@ -12,7 +12,7 @@ from sourceseek_jax.agents.baselines import baseline_policies
 from sourceseek_jax.agents.policy import what_it_sees
 from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.env import SourceSeekEnv
-from sourceseek_jax.evaluate import eval_keys, rollout, summarize, wilson_interval
+from sourceseek_jax.evaluate import SPLITS, eval_keys, rollout, summarize, wilson_interval
 
 
 @pytest.mark.float_sensitive
@@ -59,7 +59,7 @@ def _straight_ahead_worlds(env, n, ahead_m=6.0):
         horizon = jnp.ceil(cfg.horizon_factor * d0 / (cfg.scaling_factor_mps * cfg.control_period_s))
         return states.replace(start_pos=start, source_pos=source, data=data, max_steps=horizon.astype(jnp.int32))
 
-    return place(eval_keys(7, n))
+    return place(eval_keys("val", 7, n))
 
 
 # Within the task's horizon (3x the straight-line steps) chemotaxis's random
@@ -105,19 +105,28 @@ def test_random_baseline_sometimes_reaches_a_source_next_to_it():
 def test_rollout_outcomes_are_consistent():
     cfg = EnvConfig(max_episode_steps=40)
     env = SourceSeekEnv(cfg)
-    result = jax.device_get(jax.jit(lambda k: rollout(env, baseline_policies(cfg)["oracle"], k))(eval_keys(0, 64)))
+    result = jax.device_get(
+        jax.jit(lambda k: rollout(env, baseline_policies(cfg)["oracle"], k))(eval_keys("val", 0, 64))
+    )
     outcome, steps = np.asarray(result["outcome"]), np.asarray(result["steps"])
     assert set(np.unique(outcome)) <= {0, 1, 2}
     assert np.all(steps[outcome == 2] == np.minimum(40, steps.max()))  # timeouts ran to the horizon
     assert np.all(steps >= 1) and np.all(np.asarray(result["path_length_m"]) > 0)
 
 
-def test_evaluation_keys_never_overlap_training_keys():
+def _key_set(keys):
+    return {tuple(k) for k in np.asarray(jax.random.key_data(keys))}
+
+
+def test_the_splits_and_training_use_disjoint_worlds():
     from sourceseek_jax.agents.dqn.train import make_train
     from sourceseek_jax.config import Config, TrainConfig
     from sourceseek_jax.wrappers import AutoResetVecEnv
 
-    evaluation = {tuple(k) for s in range(4) for k in np.asarray(jax.random.key_data(eval_keys(s, 256)))}
+    split = {name: set().union(*(_key_set(eval_keys(name, s, 256)) for s in range(4))) for name in SPLITS}
+    assert len(split["val"]) == len(split["test"]) == 4 * 256
+    assert not split["val"] & split["test"]
+    evaluation = split["val"] | split["test"]
     cfg = EnvConfig(num_envs=64, max_episode_steps=5)  # short episodes: many auto-resets
     vec = AutoResetVecEnv(SourceSeekEnv(cfg))
 
@@ -152,11 +161,13 @@ def test_eval_json_schema(tiny_run, tmp_path):
     from sourceseek_jax import evaluate
 
     shutil.copytree(tiny_run, tmp_path / "r")  # evaluate writes into the run directory
-    assert evaluate.main(["--run", str(tmp_path / "r"), "--episodes", "20", "--num-trees", "5"]) == 0
+    argv = ["--run", str(tmp_path / "r"), "--episodes", "20", "--num-trees", "5", "--split", "test"]
+    assert evaluate.main(argv) == 0
     report = json.loads((tmp_path / "r" / "eval.json").read_text())
-    assert report["schema_version"] == 1 and report["episodes"] == 20
+    assert report["schema_version"] == 2 and report["episodes"] == 20
+    assert report["split"] == "test" and report["num_seeds"] == 1
     assert report["env_overrides"] == {"num_trees": 5}
-    searchers = {"random", "chemotaxis", "chemotaxis_avoid", "gradient", "ranging", "oracle"}
+    searchers = {"random", "chemotaxis", "chemotaxis_avoid", "gradient", "ranging", "particle_filter", "oracle"}
     assert set(report["policies"]) == {"agent"} | searchers
     for row in report["policies"].values():
         for key in (
@@ -194,7 +205,87 @@ def test_a_checkpoint_of_another_layout_is_one_line_and_exit_2(tmp_path, capsys,
 
     monkeypatch.setattr(runs, "load_run", refuse)
     capsys.readouterr()  # the restore's own warning above
-    assert evaluate.main(["--run", str(tmp_path / "r"), "--no-baselines"]) == 2
+    assert evaluate.main(["--run", str(tmp_path / "r"), "--policies", "agent"]) == 2
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("evaluate: error: checkpoint "), lines
     assert not (tmp_path / "r" / "eval.json").exists()
+
+
+@pytest.fixture(scope="module")
+def two_seed_run(tmp_path_factory):
+    """A tiny run of two seeds trained at once (one epoch), for the per-seed reports."""
+    from sourceseek_jax import launch
+
+    from .conftest import TINY_ARGV
+
+    root = tmp_path_factory.mktemp("seeds")
+    assert (
+        launch.main(TINY_ARGV + ["--num-seeds", "2", "--epochs", "1", "--runs-dir", str(root), "--run-name", "s"]) == 0
+    )
+    return root / "s"
+
+
+def test_a_multi_seed_run_is_reported_per_seed_and_over_seeds(two_seed_run, capsys):
+    from sourceseek_jax import evaluate
+
+    argv = ["--run", str(two_seed_run), "--split", "test", "--episodes", "12", "--policies", "agent,oracle"]
+    assert evaluate.main(argv) == 0
+    printed = capsys.readouterr().out
+    report = json.loads((two_seed_run / "eval.json").read_text())
+    assert report["split"] == "test" and report["num_seeds"] == 2
+    assert list(report["policies"]) == ["agent/seed0", "agent/seed1", "oracle"]
+    spread = report["agent_over_seeds"]
+    rates = [report["policies"][f"agent/seed{i}"]["success_rate"] for i in (0, 1)]
+    assert spread["success_rate"]["per_seed"] == rates
+    assert spread["success_rate"]["mean"] == pytest.approx(np.mean(rates))
+    assert spread["success_rate"]["std"] == pytest.approx(np.std(rates, ddof=1))
+    for name in ("agent/seed0", "agent/seed1", "oracle", "agent over 2 seeds"):
+        assert name in printed
+
+
+def test_a_sweep_writes_a_table_and_a_plot_for_every_value(two_seed_run, capsys):
+    from sourceseek_jax import evaluate
+
+    argv = ["--run", str(two_seed_run), "--sweep", "occlusion", "--episodes", "8", "--policies", "agent,oracle"]
+    assert evaluate.main(argv) == 0
+    printed = capsys.readouterr().out
+    sweep = json.loads((two_seed_run / "sweep_occlusion.json").read_text())
+    assert sweep["field"] == "los_attenuation" and sweep["values"] == [1.0, 0.8, 0.6]
+    assert sweep["split"] == "val"
+    assert set(sweep["success_rate"]) == {"agent", "oracle"} and len(sweep["success_rate"]["oracle"]) == 3
+    per_seed = sweep["agent_per_seed"]
+    for v in range(3):  # the agent's row is its mean over the seeds
+        mean = np.mean([per_seed[f"agent/seed{i}"]["success_rate"][v] for i in (0, 1)])
+        assert sweep["success_rate"]["agent"][v] == pytest.approx(mean)
+    assert (two_seed_run / "sweep_occlusion.png").stat().st_size > 1000
+    assert "success_rate against los_attenuation" in printed
+
+
+@pytest.mark.parametrize(
+    "extra,needle",
+    [
+        (["--split", "train"], "--split"),
+        (["--sweep", "wind"], "--sweep"),
+        (["--episodes", "0"], "--episodes"),
+        (["--policies", "agent,infotaxis"], "infotaxis"),
+        (["--sweep", "noise", "--signal-noise-std", "0.1"], "--signal-noise-std"),
+        (["--sweep", "trees", "--arena-size-m", "20"], "--sweep trees"),
+    ],
+)
+def test_bad_evaluate_input_is_one_line_and_exit_2(tiny_run, extra, needle, capsys):
+    from sourceseek_jax import evaluate
+
+    before = sorted(p.name for p in tiny_run.iterdir())
+    assert evaluate.main(["--run", str(tiny_run), *extra]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("evaluate: error: ") and needle in lines[0], lines
+    assert sorted(p.name for p in tiny_run.iterdir()) == before  # nothing written
+
+
+def test_a_run_without_checkpoints_is_one_line_and_exit_2(tmp_path, capsys):
+    from sourceseek_jax import evaluate
+
+    (tmp_path / "r").mkdir()
+    assert evaluate.main(["--run", str(tmp_path / "r")]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "no checkpoints" in lines[0], lines
