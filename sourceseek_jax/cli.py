@@ -35,7 +35,7 @@ class Parser(argparse.ArgumentParser):
 PROG = "train.py"
 
 #: Short spellings of some config flags.
-FLAG_ALIASES = {"scene_path": ("--scene",)}
+FLAG_ALIASES = {"scene_path": ("--scene",), "eval_every_epochs": ("--eval-every",)}
 
 
 def flag(name: str) -> str:

@@ -325,6 +325,13 @@ class TrainConfig:
     )
     dueling: bool = param(False, "dueling Q head")
     layer_norm: bool = param(True, "layer norm after each dense layer")
+    eval_every_epochs: int = param(
+        20,
+        "epochs between greedy evaluations on fixed validation worlds (val_* in metrics.jsonl, val_success.png); "
+        "0 is off",
+        at_least(0, integer=True),
+    )
+    eval_episodes: int = param(256, "validation worlds of each evaluation during training", at_least(1, integer=True))
     checkpoint_every_epochs: int = param(10, "epochs between checkpoints (and one at the end)", at_least(1))
     keep_checkpoints: int = param(3, "checkpoints kept", at_least(1))
 

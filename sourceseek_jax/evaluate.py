@@ -7,38 +7,28 @@ greedy agent (each seed of a ``--num-seeds`` run) and with every searcher
 ``--plots``, trajectories.png) into the run directory.  ``--sweep NAME`` flies
 them over a range of one world setting instead and writes a table and a PNG.
 
-Worlds come in three disjoint key domains: training worlds from
-``key(seed)``; held-out worlds from ``fold_in(key(eval_seed), domain)`` with
-one domain for the ``val`` split (for tuning, and the learning curve of
-training) and another for ``test`` (for reported figures).  A test checks that
-no reset key is shared.
+The worlds of each split, the rollouts and the rows come from ``heldout``.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import sys
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from sourceseek_jax.agents.baselines import baseline_policies
-from sourceseek_jax.agents.policy import FunctionPolicy, Policy, what_it_sees
+from sourceseek_jax.agents.policy import Policy
 from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.env import SourceSeekEnv
 from sourceseek_jax.files import write_atomic
+from sourceseek_jax.heldout import SPLITS, eval_keys, evaluate_policies, rollout
 
 PROG = "evaluate"
-
-#: The key domain of each held-out split.  ``val`` holds the worlds the presets
-#: were tuned on; ``test`` worlds are for the figures that are reported.
-SPLITS = {"val": 0x5EED_E7A1 % (2**31), "test": 0x7E57_0B5D % (2**31)}
 SCHEMA_VERSION = 2
-OUTCOMES = ("success", "collision", "timeout")
 
 #: ``--sweep NAME``: the world setting it varies and its values.
 SWEEPS = {
@@ -48,155 +38,6 @@ SWEEPS = {
     "arena": ("arena_size_m", (40.0, 60.0, 100.0)),
     "trees": ("num_trees", (0, 20, 40, 80)),
 }
-
-
-def eval_keys(split: str, eval_seed: int, episodes: int) -> jax.Array:
-    """Reset keys of the held-out worlds of ``split`` (``val`` or ``test``)."""
-    return jax.random.split(jax.random.fold_in(jax.random.key(eval_seed), SPLITS[split]), episodes)
-
-
-def rollout(env: SourceSeekEnv, policy: Policy, keys: jax.Array, record_path: bool = False):
-    """Flies one episode in each world (no auto-reset) until all have ended.
-
-    Returns:
-      Dict of per-world arrays: ``outcome`` (0 success, 1 collision, 2 timeout),
-      ``steps``, ``path_length_m``, ``start_distance_m``; with ``record_path``
-      also ``positions`` (T, worlds, 3), NaN after a world's end.
-    """
-    n = keys.shape[0]
-    max_steps = env.config.max_episode_steps
-    states = jax.vmap(env.reset)(keys)
-    policy_keys = jax.vmap(lambda k: jax.random.fold_in(k, 1))(keys)
-    memory = jax.vmap(policy.init)(jax.vmap(lambda k: jax.random.fold_in(k, 2))(keys))
-
-    def keep(done):
-        return lambda new, old: jnp.where(done.reshape(done.shape + (1,) * (new.ndim - 1)), old, new)
-
-    def advance(states, memory, done, t):
-        act_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(policy_keys, t)
-        actions, new_memory = jax.vmap(policy.act)(memory, what_it_sees(policy, states), act_keys)
-        stepped = jax.vmap(env.step)(states, actions)
-        new_states = jax.tree.map(keep(done), stepped, states)
-        new_memory = jax.tree.map(keep(done), new_memory, memory)
-        return new_states, new_memory, done | stepped.terminated | stepped.truncated
-
-    start = {"start_distance_m": jnp.linalg.norm(states.start_pos - states.source_pos, axis=-1)}
-    if record_path:
-
-        def body(carry, t):
-            states, memory, done = carry
-            states, memory, done_next = advance(states, memory, done, t)
-            pos = jnp.where(done[:, None], jnp.nan, states.data.qpos[:, :3])
-            return (states, memory, done_next), pos
-
-        first = states.data.qpos[:, :3]
-        (states, _, _), positions = jax.lax.scan(body, (states, memory, jnp.zeros(n, bool)), jnp.arange(max_steps))
-        positions = jnp.concatenate([first[None], positions], axis=0)
-    else:
-
-        def cond(carry):
-            _, _, done, t = carry
-            return (t < max_steps) & ~jnp.all(done)
-
-        def body(carry):
-            states, memory, done, t = carry
-            states, memory, done = advance(states, memory, done, t)
-            return states, memory, done, t + 1
-
-        states, _, _, _ = jax.lax.while_loop(cond, body, (states, memory, jnp.zeros(n, bool), jnp.int32(0)))
-    m = states.metrics
-    outcome = jnp.where(m["success"] > 0, 0, jnp.where(states.terminated, 1, 2))
-    out = {
-        "outcome": outcome,
-        "steps": states.step_count,
-        "path_length_m": states.path_length_m,
-        "hit_trunk": m["hit_trunk"],
-        "hit_ground": m["hit_ground"],
-        "out_of_arena": m["out_of_arena"],
-        **start,
-    }
-    if record_path:
-        out["positions"] = positions
-    return out
-
-
-def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95% Wilson score interval of a binomial rate."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = successes / n
-    denom = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return (max(0.0, centre - half), min(1.0, centre + half))
-
-
-def summarize(result: dict) -> dict:
-    """The table row of one policy: rates with 95% CIs, steps and path efficiency."""
-    outcome = np.asarray(result["outcome"])
-    n = int(outcome.size)
-    row: dict = {"episodes": n}
-    for code, name in enumerate(OUTCOMES):
-        count = int(np.sum(outcome == code))
-        row[f"{name}_rate"] = count / n if n else 0.0
-        row[f"{name}_rate_ci95"] = list(wilson_interval(count, n))
-    won = outcome == 0
-    steps = np.asarray(result["steps"])[won]
-    row["mean_steps_to_source"] = float(steps.mean()) if steps.size else None
-    row["median_steps_to_source"] = float(np.median(steps)) if steps.size else None
-    path = np.asarray(result["path_length_m"])[won]
-    straight = np.asarray(result["start_distance_m"])[won]
-    row["path_efficiency"] = float(np.mean(straight / np.maximum(path, 1e-9))) if path.size else None
-    crashed = outcome == 1
-    row["collisions_by_cause"] = {
-        k: int(np.sum(np.asarray(result[k])[crashed] > 0)) for k in ("hit_trunk", "hit_ground", "out_of_arena")
-    }
-    return row
-
-
-def evaluate_policies(
-    env_config: EnvConfig, policies: dict[str, Policy], episodes: int, eval_seed: int = 0, split: str = "val"
-) -> dict:
-    """Summaries of every policy on the same held-out worlds (``episodes`` of ``split``).
-
-    Policies whose memories have the same structure and shapes share one compiled
-    rollout: the policy is picked by an index (``lax.switch``), so the world's
-    step, most of the program, compiles once per memory structure rather than
-    once per policy.
-    """
-    env = SourceSeekEnv(env_config)
-    keys = eval_keys(split, eval_seed, episodes)
-    groups: dict = {}
-    for name, policy in policies.items():
-        memory = jax.eval_shape(policy.init, keys[0])
-        layout = (jax.tree.structure(memory), tuple((x.shape, x.dtype) for x in jax.tree.leaves(memory)))
-        groups.setdefault(layout, []).append(name)
-    rows = {}
-    for names in groups.values():
-        run = jax.jit(
-            lambda keys, index, names=names: rollout(env, _switched([policies[n] for n in names], index), keys)
-        )
-        for i, name in enumerate(names):
-            rows[name] = summarize(jax.device_get(run(keys, jnp.int32(i))))
-    return {name: rows[name] for name in policies}
-
-
-def _switched(policies: list[Policy], index: jax.Array) -> FunctionPolicy:
-    """One policy that acts as ``policies[index]`` (their memories share one structure)."""
-
-    def act(memory, state, key):
-        def branch(p):
-            def run(memory, state, key):
-                action, memory = p.act(memory, what_it_sees(p, state), key)
-                return jnp.asarray(action, jnp.int32), memory
-
-            return run
-
-        return jax.lax.switch(index, [branch(p) for p in policies], memory, state, key)
-
-    return FunctionPolicy(
-        init=lambda key: jax.lax.switch(index, [p.init for p in policies], key), act=act, privileged=True
-    )
 
 
 #: The figures of a row that ``seed_spread`` gives a mean and a spread of.

@@ -36,7 +36,34 @@ def plot_training(rows: list[dict], run_dir: Path) -> list[Path]:
             ax.legend(fontsize=7)
         fig.tight_layout()
         out.append(_save(fig, run_dir / name))
+    validated = [r for r in rows if "val_success_rate" in r]
+    if validated:
+        out.append(plot_validation(validated, run_dir / "val_success.png"))
     return out
+
+
+def plot_validation(rows: list[dict], path: Path) -> Path:
+    """The greedy agent's validation success and collision rates against wall time and env steps."""
+    import matplotlib.pyplot as plt
+
+    def per_seed(field):
+        return np.array([np.atleast_1d(np.asarray(r[field], np.float64)) for r in rows])
+
+    success, collision = per_seed("val_success_rate"), per_seed("val_collision_rate")
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), dpi=110, sharey=True)
+    for ax, field, label in ((axes[0], "elapsed_s", "wall time since start, s"), (axes[1], "env_steps", "env steps")):
+        x = np.array([r.get(field, np.nan) for r in rows], np.float64)
+        for seed in range(success.shape[1]):
+            tag = f" (seed {seed})" if success.shape[1] > 1 else ""
+            ax.plot(x, success[:, seed], "o-", lw=1.3, ms=3, label=f"success{tag}")
+            ax.plot(x, collision[:, seed], "x--", lw=1.0, ms=3, label=f"collision{tag}")
+        ax.set_xlabel(label)
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("greedy rate on validation worlds")
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, path)
 
 
 def _save(fig, path: Path) -> Path:

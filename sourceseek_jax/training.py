@@ -10,18 +10,23 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import NamedSharding
+from jax.sharding import PartitionSpec as P
 
 from sourceseek_jax import distributed, observation
 from sourceseek_jax import replay as replay_lib
+from sourceseek_jax.agents.dqn.networks import make_policy
 from sourceseek_jax.agents.dqn.train import Trainer, make_train
 from sourceseek_jax.checkpoint import Checkpointer, CheckpointError
 from sourceseek_jax.cli import PROG
 from sourceseek_jax.config import Config
 from sourceseek_jax.errors import report
+from sourceseek_jax.heldout import eval_keys, rollout
+from sourceseek_jax.wrappers import WORLDS
 
 #: Fields of metrics.jsonl that measure wall-clock time; the only ones that
 #: differ between two runs of the same config and seed on the same machine.
-TIMING_FIELDS = ("env_steps_per_s", "wall_time_s")
+TIMING_FIELDS = ("env_steps_per_s", "wall_time_s", "elapsed_s", "val_time_s")
 #: Exit code of a run stopped because its loss or parameters became non-finite.
 EXIT_NONFINITE = 3
 
@@ -37,6 +42,47 @@ def learner_finite(carry, metrics: dict) -> bool:
     return bool(np.all(np.isfinite(np.asarray(metrics["loss"])))) and bool(_params_finite(carry.train))
 
 
+def _value(x):
+    """Plain floats for metrics.jsonl (a list per seed); None where there is nothing to average."""
+    x = np.round(np.asarray(x, np.float64), 6)
+    clean = np.where(np.isfinite(x), x, None)
+    return clean.tolist() if x.ndim else (float(x) if np.isfinite(x) else None)
+
+
+def make_validation(trainer: Trainer):
+    """The learning curve's measurement, compiled once: ``params -> (success rate, collision rate)``.
+
+    The greedy agent flies the first ``eval_episodes`` worlds of the ``val``
+    split (eval seed 0), the same worlds every time and the same ones
+    ``evaluate --split val`` flies first; one rate per seed of a
+    ``--num-seeds`` run.  With a mesh the worlds are split over its devices.
+    """
+    cfg = trainer.config
+    episodes = cfg.train.eval_episodes
+    mesh = trainer.mesh
+
+    def rates(params):
+        keys = eval_keys("val", 0, episodes)
+        if mesh is not None and episodes % mesh.size == 0:
+            keys = jax.lax.with_sharding_constraint(keys, NamedSharding(mesh, P(WORLDS)))
+        outcome = rollout(trainer.env, make_policy(trainer.network, params), keys)["outcome"]
+        return jnp.mean(outcome == 0), jnp.mean(outcome == 1)
+
+    fn = rates if cfg.train.num_seeds == 1 else jax.vmap(rates)
+    return jax.jit(fn) if mesh is None else jax.jit(fn, out_shardings=NamedSharding(mesh, P()))
+
+
+def validation_record(validate, params) -> dict:
+    """The ``val_*`` fields of an epoch's line of metrics.jsonl."""
+    t0 = time.perf_counter()
+    success, collision = jax.device_get(validate(params))
+    return {
+        "val_success_rate": _value(success),
+        "val_collision_rate": _value(collision),
+        "val_time_s": round(time.perf_counter() - t0, 3),
+    }
+
+
 def epoch_record(trainer: Trainer, epoch: int, metrics: dict, seconds: float) -> dict:
     """One line of metrics.jsonl after ``epoch`` (1-based) completed epochs."""
     cfg = trainer.config
@@ -44,12 +90,7 @@ def epoch_record(trainer: Trainer, epoch: int, metrics: dict, seconds: float) ->
     m = {k: np.asarray(v, np.float64) for k, v in metrics.items()}
     episodes = m["episodes"]
     per_episode = np.maximum(episodes, 1.0)
-
-    def value(x):
-        """Plain floats (a list per seed); None where there is nothing to average."""
-        x = np.round(np.asarray(x, np.float64), 6)
-        clean = np.where(np.isfinite(x), x, None)
-        return clean.tolist() if x.ndim else (float(x) if np.isfinite(x) else None)
+    value = _value
 
     env_steps = iterations * cfg.env.num_envs * cfg.train.num_seeds
     updates = max(0, iterations - cfg.train.learning_starts) * cfg.train.updates_per_iteration
@@ -88,6 +129,7 @@ def run_training(config: Config, run_dir: Path, resume: bool, progress: bool, in
     """
     from sourceseek_jax.plots import plot_training
 
+    began = time.perf_counter()
     primary = distributed.is_primary()
     say = print if primary else (lambda *a, **k: None)
     say(f"run directory: {run_dir}")
@@ -108,7 +150,7 @@ def run_training(config: Config, run_dir: Path, resume: bool, progress: bool, in
     epoch_fn = trainer.compile_epoch(carry)
     say(f"compiled one epoch in {time.perf_counter() - started:.1f} s")
     epoch, diverged, last_good = _loop(
-        trainer, epoch_fn, carry, start_epoch, checkpointer, log_path, interrupt, progress and primary
+        trainer, epoch_fn, carry, start_epoch, checkpointer, log_path, interrupt, progress and primary, began
     )
     if not primary:
         return EXIT_NONFINITE if diverged else 0
@@ -159,16 +201,21 @@ def _say_replay(config: Config, carry, say) -> None:
     )
 
 
-def _loop(trainer: Trainer, epoch_fn, carry, epoch: int, checkpointer, log_path: Path, interrupt, show: bool):
+def _loop(
+    trainer: Trainer, epoch_fn, carry, epoch: int, checkpointer, log_path: Path, interrupt, show: bool, began: float
+):
     """Runs epochs until the last, a Ctrl-C or a non-finite learner; returns (epoch, diverged, last good epoch).
 
-    Logs each epoch to ``log_path`` (process 0 only) and checkpoints every
-    ``checkpoint_every_epochs``, at the end and on a Ctrl-C.  A non-finite
-    epoch is neither logged nor saved.
+    Logs each epoch to ``log_path`` (process 0 only), with ``elapsed_s``
+    since ``began`` and, every ``eval_every_epochs``, the validation rates;
+    checkpoints every ``checkpoint_every_epochs``, at the end and on a
+    Ctrl-C.  A non-finite epoch is neither logged nor saved.
     """
     from tqdm import tqdm
 
     cfg = trainer.config.train
+    validate = make_validation(trainer) if cfg.eval_every_epochs else None
+    last_val = None  # the newest validation success rate, shown on the progress bar
     bar = tqdm(total=cfg.epochs, initial=epoch, disable=not show, unit="epoch", dynamic_ncols=True)
     try:
         with log_path.open("a") if distributed.is_primary() else open(os.devnull, "a") as log:
@@ -180,6 +227,10 @@ def _loop(trainer: Trainer, epoch_fn, carry, epoch: int, checkpointer, log_path:
                     return epoch, True, checkpointer.latest_epoch()
                 epoch += 1
                 record = epoch_record(trainer, epoch, metrics, time.perf_counter() - t0)
+                if validate is not None and epoch % cfg.eval_every_epochs == 0:
+                    record.update(validation_record(validate, carry.train.params))
+                    last_val = record["val_success_rate"]
+                record["elapsed_s"] = round(time.perf_counter() - began, 3)
                 log.write(json.dumps(record) + "\n")
                 log.flush()
                 bar.update(1)
@@ -189,6 +240,7 @@ def _loop(trainer: Trainer, epoch_fn, carry, epoch: int, checkpointer, log_path:
                     ret=_short(record["mean_return"]),
                     loss=_short(record["loss"]),
                     eps=f"{record['epsilon']:.2f}",
+                    **({"val": _short(last_val)} if last_val is not None else {}),
                 )
                 stop = distributed.any_process(interrupt.requested)
                 if epoch % cfg.checkpoint_every_epochs == 0 or epoch == cfg.epochs or stop:

@@ -39,6 +39,7 @@ SLOW_FILES = (
     "test_distributed.py",
     "test_sharding.py",
     "test_evaluate.py",
+    "test_heldout.py",
     "test_reliability.py",
     "test_wrappers.py",
     "test_cli.py",
@@ -95,8 +96,18 @@ TINY_ARGV = [
 ]  # fmt: skip
 
 
-#: The shared tiny run (``tiny_run``): 4 epochs, checkpoints after epochs 2 and 4.
-TINY_RUN_ARGV = TINY_ARGV + ["--epochs", "4", "--checkpoint-every-epochs", "2"]
+#: The shared tiny run (``tiny_run``): 4 epochs, checkpoints and validation (16 worlds)
+#: after epochs 2 and 4.
+TINY_RUN_ARGV = TINY_ARGV + [
+    "--epochs",
+    "4",
+    "--checkpoint-every-epochs",
+    "2",
+    "--eval-every",
+    "2",
+    "--eval-episodes",
+    "16",
+]
 
 
 def tiny_config(**train):

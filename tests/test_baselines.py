@@ -21,7 +21,7 @@ from sourceseek_jax.agents.baselines import (
 )
 from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.env import SourceSeekEnv
-from sourceseek_jax.evaluate import eval_keys, evaluate_policies
+from sourceseek_jax.heldout import eval_keys, evaluate_policies
 from sourceseek_jax.sensing import signal_strength
 
 CFG = EnvConfig(num_trees=0)

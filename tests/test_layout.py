@@ -32,6 +32,7 @@ LAYERS = [
     "agents.dqn.networks",
     "agents.dqn.losses",
     "agents.dqn.train",
+    "heldout",
     "checkpoint",
     "runs",
     "cli",

@@ -13,8 +13,8 @@ from sourceseek_jax.agents.dqn.networks import make_policy
 from sourceseek_jax.agents.dqn.train import make_train
 from sourceseek_jax.checkpoint import Checkpointer, trees_equal
 from sourceseek_jax.config import Config, EnvConfig, TrainConfig
-from sourceseek_jax.evaluate import evaluate_policies
-from sourceseek_jax.training import EXIT_NONFINITE, TIMING_FIELDS, read_metrics, run_training
+from sourceseek_jax.heldout import evaluate_policies
+from sourceseek_jax.training import EXIT_NONFINITE, TIMING_FIELDS, make_validation, read_metrics, run_training
 
 from .conftest import TINY_ARGV, TINY_RUN_ARGV, extend_run, tiny_config
 
@@ -36,10 +36,14 @@ def _final_state(run_dir):
 
 
 def test_run_directory_contents(tiny_run):
-    for name in ("config.json", "metrics.jsonl", "return.png", "loss.png", "success.png"):
+    for name in ("config.json", "metrics.jsonl", "return.png", "loss.png", "success.png", "val_success.png"):
         assert (tiny_run / name).is_file(), name
     rows = read_metrics(tiny_run / "metrics.jsonl")
     assert [r["epoch"] for r in rows] == [1, 2, 3, 4]
+    # The learning curve: every --eval-every 2 epochs, and the time since the start on every line.
+    assert [r["epoch"] for r in rows if "val_success_rate" in r] == [2, 4]
+    assert all(0 <= r["val_success_rate"] + r["val_collision_rate"] <= 1 for r in rows if "val_success_rate" in r)
+    assert all(b["elapsed_s"] > a["elapsed_s"] for a, b in zip(rows, rows[1:], strict=False))
     for key in (
         "env_steps",
         "updates",
@@ -87,6 +91,20 @@ def test_same_config_and_seed_give_identical_metrics(tiny_run, tmp_path):
     assert [{k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in a] == [
         {k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in b
     ]
+
+
+def test_the_learning_curve_is_the_greedy_agent_on_the_first_validation_worlds():
+    from sourceseek_jax.sharding import make_mesh
+
+    # Short episodes: an untrained agent both collides and times out, so the rates are not 0 or 1.
+    env = EnvConfig(num_envs=16, num_trees=10, max_episode_steps=25)
+    config = Config(env=env, train=TrainConfig(replay_capacity=256, batch_size=16, hidden=(32, 16), eval_episodes=64))
+    trainer = make_train(config, make_mesh(2))
+    params = jax.jit(trainer.init)(trainer.root_key()).train.params
+    success, collision = (float(x) for x in make_validation(trainer)(params))
+    row = evaluate_policies(env, {"agent": make_policy(trainer.network, params)}, 64, eval_seed=0, split="val")["agent"]
+    assert (success, collision) == (row["success_rate"], row["collision_rate"])
+    assert 0 < collision < 1
 
 
 @pytest.mark.float_sensitive
