@@ -1,7 +1,7 @@
-"""Console entry points: ``sourceseek-train`` and ``sourceseek-evaluate``.
+"""Console entry points: ``sourceseek-train``, ``sourceseek-evaluate`` and ``sourceseek-render``.
 
-They do what ``python train.py`` and ``python -m sourceseek_jax.evaluate``
-do, from any directory once the package is installed.  This module imports
+They do what ``python train.py``, ``python -m sourceseek_jax.evaluate`` and
+``python -m sourceseek_jax.render`` do, from any directory once the package is installed.  This module imports
 nothing heavy: ``train`` sets up XLA's host devices before JAX is imported.
 """
 
@@ -24,5 +24,12 @@ def train(argv: list[str] | None = None) -> int:
 def evaluate(argv: list[str] | None = None) -> int:
     """``sourceseek-evaluate``: held-out evaluation of a run against the baselines."""
     from sourceseek_jax.evaluate import main
+
+    return main(sys.argv[1:] if argv is None else list(argv))
+
+
+def render(argv: list[str] | None = None) -> int:
+    """``sourceseek-render``: videos of a run's greedy episodes, and a viewer file."""
+    from sourceseek_jax.render import main
 
     return main(sys.argv[1:] if argv is None else list(argv))

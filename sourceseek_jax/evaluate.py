@@ -120,14 +120,31 @@ def _pick(policies: dict, wanted: list[str]) -> dict:
     return {n: p for n, p in policies.items() if n.split("/")[0] in wanted}
 
 
+def add_world_flags(parser) -> None:
+    """The world overrides of every command that flies a run (``--signal-noise-std 0.1``, ...)."""
+    from sourceseek_jax.cli import add_config_flags
+
+    worlds = parser.add_argument_group("world overrides (not given: the run's own value; shown: EnvConfig's default)")
+    add_config_flags(worlds, EnvConfig, EnvConfig(), "env", skip=("num_envs", "scene_path"))
+
+
+def world_overrides(args) -> dict:
+    """The ``EnvConfig`` fields the world flags of ``add_world_flags`` set."""
+    return {k.split(".", 1)[1]: v for k, v in vars(args).items() if k.startswith("env.")}
+
+
+def policy_names() -> list[str]:
+    """``agent`` and every searcher's name."""
+    return ["agent", *baseline_policies(EnvConfig(num_trees=0))]
+
+
 def main(argv=None) -> int:
     from sourceseek_jax.checkpoint import CheckpointError
-    from sourceseek_jax.cli import Parser, add_config_flags
+    from sourceseek_jax.cli import Parser
     from sourceseek_jax.errors import UsageError, report
     from sourceseek_jax.runs import load_run
 
-    searchers = list(baseline_policies(EnvConfig(num_trees=0)))
-    names = ["agent", *searchers]
+    names = policy_names()
     parser = Parser(prog="python -m sourceseek_jax.evaluate", description=__doc__.splitlines()[0])
     parser.add_argument("--run", required=True, help="run directory with checkpoints")
     parser.add_argument(
@@ -150,8 +167,7 @@ def main(argv=None) -> int:
         + "; ".join(f"{k}: {f} in {', '.join(f'{v:g}' for v in vs)}" for k, (f, vs) in SWEEPS.items()),
     )
     parser.add_argument("--plots", action="store_true", help="also write trajectories.png")
-    worlds = parser.add_argument_group("world overrides (not given: the run's own value; shown: EnvConfig's default)")
-    add_config_flags(worlds, EnvConfig, EnvConfig(), "env", skip=("num_envs", "scene_path"))
+    add_world_flags(parser)
     try:
         args = parser.parse_args(argv)
         if args.episodes < 1:
@@ -166,7 +182,7 @@ def main(argv=None) -> int:
         if not (run_dir / "checkpoints").is_dir():
             raise UsageError(f"--run {run_dir}: no checkpoints directory there")
         run = load_run(run_dir)
-        overrides = {k.split(".", 1)[1]: v for k, v in vars(args).items() if k.startswith("env.")}
+        overrides = world_overrides(args)
         env_config = dataclasses.replace(run.config.env, **overrides)
         if args.sweep:
             field, values = SWEEPS[args.sweep]

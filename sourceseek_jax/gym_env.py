@@ -59,11 +59,24 @@ def _seed_key(np_random: np.random.Generator) -> jax.Array:
 
 
 class SourceSeekGymEnv(gymnasium.Env):
-    """One world as a ``gymnasium.Env`` (a batch of one of the jitted worlds)."""
+    """One world as a ``gymnasium.Env`` (a batch of one of the jitted worlds).
 
-    metadata = {"render_modes": []}
+    With ``render_mode="rgb_array"``, ``render()`` returns the world as the
+    render command draws it (``sourceseek_jax.frames``): MuJoCo's picture
+    from behind the drone above a map of the arena with the path since the
+    reset, (H, W, 3) uint8; the map alone where MuJoCo cannot make an OpenGL
+    context (set ``MUJOCO_GL=egl`` before importing MuJoCo on a headless
+    machine).
+    """
 
-    def __init__(self, **config_overrides):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 5}
+
+    def __init__(self, render_mode: str | None = None, **config_overrides):
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"{ENV_ID}: render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.render_mode = render_mode
+        self._view = None
+        self._trace: list = []
         self.config = _config(1, config_overrides)
         self._env = SourceSeekEnv(self.config)
         self._reset = jax.jit(jax.vmap(self._env.reset))
@@ -75,6 +88,8 @@ class SourceSeekGymEnv(gymnasium.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         self._state = self._reset(_seed_key(self.np_random)[None])
+        self._close_view()
+        self._trace = [self._picture_state()] if self.render_mode is not None else []
         return np.asarray(self._state.obs[0]), {}
 
     def step(self, action):
@@ -84,8 +99,46 @@ class SourceSeekGymEnv(gymnasium.Env):
             raise ValueError(f"{ENV_ID}: action must be an integer in [0, {NUM_ACTIONS}), got {action!r}")
         self._state = self._step(self._state, np.asarray([action], np.int32))
         s = jax.device_get(self._state)
+        if self.render_mode is not None:
+            self._trace.append(self._picture_state())
         info = {k: float(s.metrics[k][0]) for k in INFO_KEYS}
         return s.obs[0], float(s.reward[0]), bool(s.terminated[0]), bool(s.truncated[0]), info
+
+    def _picture_state(self):
+        """What a picture needs of the world now: position, attitude, source, reading."""
+        s = jax.device_get(self._state)
+        qpos = np.asarray(s.data.qpos[0])
+        return (
+            qpos[:3],
+            qpos[3:7],
+            np.asarray(s.source_pos[0]),
+            float(s.obs[0][observation.layout(self.config)["signal"]][0]),
+        )
+
+    def render(self):
+        """The world now as (H, W, 3) uint8 with ``render_mode="rgb_array"``; None otherwise."""
+        if self.render_mode is None:
+            return None
+        if self._state is None:
+            raise RuntimeError(f"{ENV_ID}: call reset() before render()")
+        from sourceseek_jax import frames
+
+        if self._view is None:
+            world = jax.tree.map(lambda x: x[0], self._state)
+            gl = frames.gl_reason(self.config.scene_path) is None
+            self._view = frames.EpisodeView(self.config, world, ENV_ID, self.config.max_episode_steps, gl)
+        positions, attitude, source, signal = (np.asarray(x) for x in zip(*self._trace, strict=True))
+        t = len(self._trace) - 1
+        return self._view.frame(positions, attitude, source, signal, t, None)
+
+    def _close_view(self):
+        if self._view is not None:
+            self._view.close()
+            self._view = None
+
+    def close(self):
+        self._close_view()
+        super().close()
 
 
 class SourceSeekVectorEnv(VectorEnv):

@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from sourceseek_jax import observation
 from sourceseek_jax.agents.policy import FunctionPolicy, Policy, what_it_sees
 from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.env import SourceSeekEnv
@@ -37,7 +38,10 @@ def rollout(env: SourceSeekEnv, policy: Policy, keys: jax.Array, record_path: bo
     Returns:
       Dict of per-world arrays: ``outcome`` (0 success, 1 collision, 2 timeout),
       ``steps``, ``path_length_m``, ``start_distance_m``; with ``record_path``
-      also ``positions`` (T, worlds, 3), NaN after a world's end.
+      also, for the reset and every step (T = max_episode_steps + 1),
+      ``positions`` (T, worlds, 3) and ``attitude`` (T, worlds, 4, the
+      drone's quaternion), ``source`` (T, worlds, 3) and ``signal`` (T,
+      worlds, the reading), all NaN after a world's end.
     """
     n = keys.shape[0]
     max_steps = env.config.max_episode_steps
@@ -59,15 +63,19 @@ def rollout(env: SourceSeekEnv, policy: Policy, keys: jax.Array, record_path: bo
     start = {"start_distance_m": jnp.linalg.norm(states.start_pos - states.source_pos, axis=-1)}
     if record_path:
 
+        def trace(states, done):
+            signal = states.obs[:, observation.layout(env.config)["signal"]][:, 0]
+            seen = (states.data.qpos[:, :3], states.data.qpos[:, 3:7], states.source_pos, signal)
+            return tuple(jnp.where(done.reshape(done.shape + (1,) * (x.ndim - 1)), jnp.nan, x) for x in seen)
+
         def body(carry, t):
             states, memory, done = carry
             states, memory, done_next = advance(states, memory, done, t)
-            pos = jnp.where(done[:, None], jnp.nan, states.data.qpos[:, :3])
-            return (states, memory, done_next), pos
+            return (states, memory, done_next), trace(states, done)
 
-        first = states.data.qpos[:, :3]
-        (states, _, _), positions = jax.lax.scan(body, (states, memory, jnp.zeros(n, bool)), jnp.arange(max_steps))
-        positions = jnp.concatenate([first[None], positions], axis=0)
+        first = trace(states, jnp.zeros(n, bool))
+        (states, _, _), steps = jax.lax.scan(body, (states, memory, jnp.zeros(n, bool)), jnp.arange(max_steps))
+        recorded = [jnp.concatenate([a[None], b], axis=0) for a, b in zip(first, steps, strict=True)]
     else:
 
         def cond(carry):
@@ -92,7 +100,7 @@ def rollout(env: SourceSeekEnv, policy: Policy, keys: jax.Array, record_path: bo
         **start,
     }
     if record_path:
-        out["positions"] = positions
+        out.update(zip(("positions", "attitude", "source", "signal"), recorded, strict=True))
     return out
 
 

@@ -16,13 +16,18 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0.2"
     os.environ["SOURCESEEK_TEST_CACHE_OWNER"] = str(os.getpid())  # this process removes it at the end
 
-import jax  # noqa: E402
-import jax.numpy as jnp
-import pytest
+# MuJoCo's headless OpenGL for the rendering tests, chosen before MuJoCo is imported.
+from sourceseek_jax.frames import default_gl  # noqa: E402
 
-from sourceseek_jax.config import EnvConfig
-from sourceseek_jax.env import SourceSeekEnv
-from sourceseek_jax.forest import Forest
+default_gl()
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import pytest  # noqa: E402
+
+from sourceseek_jax.config import EnvConfig  # noqa: E402
+from sourceseek_jax.env import SourceSeekEnv  # noqa: E402
+from sourceseek_jax.forest import Forest  # noqa: E402
 
 
 def pytest_unconfigure(config):

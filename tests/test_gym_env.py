@@ -60,3 +60,20 @@ def test_vector_env_steps_all_worlds_and_resets_in_the_same_step():
     with pytest.raises(ValueError, match="actions"):
         envs.step(np.zeros(3, int))
     envs.close()
+
+
+def test_rgb_array_rendering_passes_check_env_and_shows_the_drone_moving():
+    env = gymnasium.make("SourceSeek-v0", render_mode="rgb_array", **SMALL)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*Box observation space (minimum|maximum) value is")
+        check_env(env.unwrapped)  # the render check included
+    env.reset(seed=2)
+    first = env.render()
+    assert first.dtype == np.uint8 and first.ndim == 3 and first.shape[2] == 3
+    for _ in range(3):
+        env.step(0)
+    later = env.render()
+    assert later.shape == first.shape and np.abs(later.astype(int) - first).mean() > 0.5
+    env.close()
+    with pytest.raises(ValueError, match="render_mode"):
+        sourceseek_jax.gym_env.SourceSeekGymEnv(render_mode="human")

@@ -1,0 +1,199 @@
+"""Videos of greedy episodes, and a world to open in MuJoCo's viewer.
+
+``python -m sourceseek_jax.render --run runs/<name>`` flies the first
+``--episodes`` held-out worlds of ``--split`` (the worlds ``evaluate`` flies
+first) with each policy of ``--policy`` and writes one video of them, one
+episode after another, each policy in its own column: MuJoCo's own picture
+from a camera following the drone above a map of the arena from above with
+the path so far, the heat reading over time and the outcome.  Without an
+OpenGL context it says so and draws the maps alone.  A world has
+1 + (the longest of its episodes' steps) frames; a policy whose episode
+ended holds its last frame.  ``--viewer world.xml`` also writes the first
+world, with the first policy's path as ghosts and keyframes, for
+``python -m mujoco.viewer --mjcf world.xml``.
+
+Needs the ``render`` extra (``pip install -e '.[render]'``: imageio and
+PyAV).
+"""
+
+from sourceseek_jax.frames import default_gl
+
+default_gl()  # before anything imports MuJoCo, which reads MUJOCO_GL once
+
+import dataclasses  # noqa: E402
+import os  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+PROG = "render"
+#: Video formats by extension.
+FORMATS = (".mp4", ".gif")
+_OUTCOMES = ("found", "crashed", "timed out")
+
+
+def _check_out(path: Path, flag: str, suffixes: tuple[str, ...]) -> None:
+    from sourceseek_jax.errors import UsageError
+
+    if path.suffix.lower() not in suffixes:
+        raise UsageError(f"{flag} {path}: the extension must be {' or '.join(suffixes)}")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir() or not os.access(parent, os.W_OK):
+        raise UsageError(f"{flag} {path}: cannot write there ({parent} is not a writable directory)")
+
+
+def write_video(path: Path, frames: list[np.ndarray], fps: float) -> Path:
+    """Writes ``frames`` as an MP4 (H.264 through PyAV) or a looping GIF (Pillow), atomically.
+
+    Both encode in this process: an ffmpeg subprocess would be forked from
+    JAX's threads.
+    """
+    import imageio.v3 as iio
+
+    from sourceseek_jax.files import write_atomic
+
+    stack = np.stack(frames)
+    if path.suffix.lower() == ".gif":
+        return write_atomic(path, lambda p: iio.imwrite(p, stack, plugin="pillow", duration=1000 / fps, loop=0))
+    return write_atomic(path, lambda p: iio.imwrite(p, stack, plugin="pyav", codec="libx264", fps=fps))
+
+
+def world_frames(env_config, world, traces: dict, gl: bool) -> list[np.ndarray]:
+    """The frames of one world flown by each policy: ``traces[name]`` is its rollout record for this world."""
+    from sourceseek_jax.frames import EpisodeView
+
+    steps = {name: int(tr["steps"]) for name, tr in traces.items()}
+    longest = max(steps.values())
+    views = {name: EpisodeView(env_config, world, name, longest, gl) for name in traces}
+    frames = []
+    try:
+        for t in range(longest + 1):
+            columns = []
+            for name, tr in traces.items():
+                tt = min(t, steps[name])
+                outcome = _OUTCOMES[int(tr["outcome"])] if tt == steps[name] else None
+                columns.append(
+                    views[name].frame(tr["positions"], tr["attitude"], tr["source"], tr["signal"], tt, outcome)
+                )
+            frames.append(np.concatenate(columns, axis=1))
+    finally:
+        for view in views.values():
+            view.close()
+    return frames
+
+
+def main(argv=None) -> int:
+    from sourceseek_jax.checkpoint import CheckpointError
+    from sourceseek_jax.cli import Parser
+    from sourceseek_jax.errors import UsageError, report
+    from sourceseek_jax.evaluate import add_world_flags, policy_names, world_overrides
+    from sourceseek_jax.heldout import SPLITS
+
+    names = policy_names()
+    parser = Parser(prog="python -m sourceseek_jax.render", description=__doc__.splitlines()[0])
+    parser.add_argument("--run", required=True, help="run directory with checkpoints")
+    parser.add_argument(
+        "--policy",
+        default="agent",
+        help=f"comma-separated policies, side by side, of: {', '.join(names)} "
+        "(default: agent; seed 0 of a multi-seed run)",
+    )
+    parser.add_argument("--episodes", type=int, default=1, help="held-out worlds, one after another (default: 1)")
+    parser.add_argument(
+        "--split", choices=tuple(SPLITS), default="val", help="held-out worlds of this split (default: val)"
+    )
+    parser.add_argument("--eval-seed", type=int, default=0, help="seed of the held-out worlds (default: 0)")
+    parser.add_argument("--out", help="the video, .mp4 or .gif (default: both, in the run's videos/)")
+    parser.add_argument("--fps", type=float, default=10.0, help="frames per second; 5 is real time (default: 10)")
+    parser.add_argument("--viewer", help="also write the first world with the first policy's path as MJCF (.xml)")
+    add_world_flags(parser)
+    try:
+        args = parser.parse_args(argv)
+        if args.episodes < 1:
+            raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
+        if not args.fps > 0:
+            raise UsageError(f"--fps must be > 0, got {args.fps}")
+        wanted = [n.strip() for n in args.policy.split(",") if n.strip()]
+        unknown = [n for n in wanted if n not in names]
+        if unknown or not wanted:
+            given = unknown[0] if unknown else "(none)"
+            raise UsageError(f"--policy: unknown policy {given}; allowed: {', '.join(names)}")
+        run_dir = Path(args.run)
+        if not (run_dir / "checkpoints").is_dir():
+            raise UsageError(f"--run {run_dir}: no checkpoints directory there")
+        if args.out:
+            _check_out(Path(args.out), "--out", FORMATS)
+        if args.viewer:
+            _check_out(Path(args.viewer), "--viewer", (".xml",))
+        try:
+            import av  # noqa: F401
+            import imageio  # noqa: F401
+        except ImportError:
+            raise UsageError("writing videos needs imageio: pip install -e '.[render]'") from None
+        from sourceseek_jax.runs import load_run
+
+        run = load_run(run_dir)
+        env_config = dataclasses.replace(run.config.env, **world_overrides(args))
+    except (UsageError, ValueError, CheckpointError) as err:
+        return report(PROG, err)
+    return _render(args, run, env_config, wanted)
+
+
+def _render(args, run, env_config, wanted: list[str]) -> int:
+    import jax
+
+    from sourceseek_jax.agents.baselines import baseline_policies
+    from sourceseek_jax.env import SourceSeekEnv
+    from sourceseek_jax.evaluate import agent_policies
+    from sourceseek_jax.frames import gl_reason
+    from sourceseek_jax.heldout import eval_keys, rollout
+    from sourceseek_jax.scene import write_world_mjcf
+
+    available = {**agent_policies(run, 1), **baseline_policies(env_config)}
+    policies = {n: available[n] for n in wanted}
+    env = SourceSeekEnv(env_config)
+    keys = eval_keys(args.split, args.eval_seed, args.episodes)
+    worlds = jax.device_get(jax.vmap(env.reset)(keys))
+    traces = {
+        name: jax.device_get(jax.jit(lambda k, p=p: rollout(env, p, k, record_path=True))(keys))
+        for name, p in policies.items()
+    }
+
+    def world(k):
+        return jax.tree.map(lambda x: x[k], worlds)
+
+    def trace(name, k):
+        return {f: np.asarray(v)[:, k] if np.ndim(v) > 1 else np.asarray(v)[k] for f, v in traces[name].items()}
+
+    reason = gl_reason(env_config.scene_path)
+    gl = reason is None
+    if gl:
+        print(f"frames: MuJoCo's renderer (MUJOCO_GL={os.environ.get('MUJOCO_GL', 'default')}) and the map")
+    else:
+        print(f"{PROG}: no OpenGL context for MuJoCo's renderer ({reason}); drawing the matplotlib map alone")
+    frames = []
+    for k in range(args.episodes):
+        frames += world_frames(env_config, world(k), {n: trace(n, k) for n in policies}, gl)
+        summary = ", ".join(
+            f"{n} {_OUTCOMES[int(traces[n]['outcome'][k])]} in {int(traces[n]['steps'][k])} steps" for n in policies
+        )
+        print(f"world {k}: {summary}")
+    if args.out:
+        outs = [Path(args.out)]
+    else:
+        (run.directory / "videos").mkdir(exist_ok=True)
+        stem = f"{'+'.join(policies)}_{args.split}{args.eval_seed}_{args.episodes}ep"
+        outs = [run.directory / "videos" / f"{stem}{ext}" for ext in FORMATS]
+    for out in outs:
+        height, width = frames[0].shape[:2]
+        print(f"wrote {write_video(out, frames, args.fps)} ({len(frames)} frames of {width}x{height})")
+    if args.viewer:
+        first = wanted[0]
+        path = write_world_mjcf(world(0), env_config.scene_path, args.viewer, env_config.arena_size_m, trace(first, 0))
+        print(f"wrote {path}: world 0 with {first}'s path; open it with python -m mujoco.viewer --mjcf {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
