@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # A plain (non-editable) install works: build the wheel, install it into a fresh
 # virtual environment, and from outside the checkout step a tiny world and run
-# both console scripts' --help.  Usage: scripts/check_wheel.sh [python3]
+# the console scripts' --help.  Usage: scripts/check_wheel.sh [python3]
 set -euo pipefail
 PY=${1:-python3}
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
@@ -43,4 +43,5 @@ print("wheel: one step of 2 worlds from", ss.__path__[0], "and the learner and s
 PY
 "$WORK/venv/bin/sourceseek-train" --help | grep -q -- "--num-envs"
 "$WORK/venv/bin/sourceseek-evaluate" --help | grep -q -- "--run"
-echo "wheel: sourceseek-train --help and sourceseek-evaluate --help work"
+"$WORK/venv/bin/sourceseek-render" --help | grep -q -- "--policy"
+echo "wheel: sourceseek-train, sourceseek-evaluate and sourceseek-render --help work"

@@ -113,6 +113,40 @@ def epoch_record(trainer: Trainer, epoch: int, metrics: dict, seconds: float) ->
     }
 
 
+#: Fields of metrics.jsonl that are not curves (TensorBoard gets every other number).
+_NOT_SCALARS = ("epoch", "iterations", "env_steps", "updates")
+
+
+class TensorBoard:
+    """TensorBoard event files beside metrics.jsonl (``run_dir/tensorboard``), written with tensorboardX.
+
+    Every number of an epoch's line of metrics.jsonl becomes a scalar at step
+    ``env_steps`` (``<name>/seed<i>`` for each seed of a ``--num-seeds`` run).
+    A resumed run purges the events logged after its checkpoint, as
+    metrics.jsonl drops those lines.
+    """
+
+    def __init__(self, run_dir: Path, purge_step: int | None):
+        from tensorboardX import SummaryWriter
+
+        self.writer = SummaryWriter(str(run_dir / "tensorboard"), purge_step=purge_step, flush_secs=10)
+
+    def write(self, record: dict) -> None:
+        step = record["env_steps"]
+        for name, value in record.items():
+            if name in _NOT_SCALARS:
+                continue
+            if isinstance(value, list):
+                for seed, v in enumerate(value):
+                    if v is not None:
+                        self.writer.add_scalar(f"{name}/seed{seed}", v, step)
+            elif isinstance(value, (int, float)):
+                self.writer.add_scalar(name, value, step)
+
+    def close(self) -> None:
+        self.writer.close()
+
+
 def read_metrics(path: Path, upto_epoch: int | None = None) -> list[dict]:
     if not path.is_file():
         return []
@@ -214,6 +248,8 @@ def _loop(
     from tqdm import tqdm
 
     cfg = trainer.config.train
+    resumed_at = epoch * cfg.iterations_per_epoch * trainer.config.env.num_envs * cfg.num_seeds
+    board = TensorBoard(log_path.parent, resumed_at or None) if distributed.is_primary() else None
     validate = make_validation(trainer) if cfg.eval_every_epochs else None
     last_val = None  # the newest validation success rate, shown on the progress bar
     bar = tqdm(total=cfg.epochs, initial=epoch, disable=not show, unit="epoch", dynamic_ncols=True)
@@ -233,6 +269,8 @@ def _loop(
                 record["elapsed_s"] = round(time.perf_counter() - began, 3)
                 log.write(json.dumps(record) + "\n")
                 log.flush()
+                if board is not None:
+                    board.write(record)
                 bar.update(1)
                 bar.set_postfix(
                     steps_s=f"{record['env_steps_per_s']:.0f}",
@@ -250,6 +288,8 @@ def _loop(
     finally:
         bar.close()
         checkpointer.close()
+        if board is not None:
+            board.close()
     return epoch, False, None
 
 

@@ -93,6 +93,19 @@ def test_same_config_and_seed_give_identical_metrics(tiny_run, tmp_path):
     ]
 
 
+def test_tensorboard_event_files_hold_the_metrics(tiny_run):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(tiny_run / "tensorboard"))
+    events.Reload()
+    rows = read_metrics(tiny_run / "metrics.jsonl")
+    for name in ("loss", "success_rate", "mean_return", "epsilon", "val_success_rate", "val_collision_rate"):
+        logged = [(r["env_steps"], r[name]) for r in rows if r.get(name) is not None]
+        got = [(e.step, e.value) for e in events.Scalars(name)]
+        assert [s for s, _ in got] == [s for s, _ in logged], name
+        np.testing.assert_allclose([v for _, v in got], [v for _, v in logged], rtol=1e-6, err_msg=name)
+
+
 def test_the_learning_curve_is_the_greedy_agent_on_the_first_validation_worlds():
     from sourceseek_jax.sharding import make_mesh
 
