@@ -138,23 +138,47 @@ def policy_names() -> list[str]:
     return ["agent", *baseline_policies(EnvConfig(num_trees=0))]
 
 
+def add_run_flags(parser, split_help: str) -> None:
+    """The flags of every command that flies a run: ``--run``, ``--split``, ``--eval-seed``."""
+    parser.add_argument("--run", required=True, help="run directory with checkpoints")
+    parser.add_argument("--split", choices=tuple(SPLITS), default="val", help=split_help)
+    parser.add_argument("--eval-seed", type=int, default=0, help="seed of the held-out worlds (default: 0)")
+
+
+def chosen_policies(text: str, flag: str) -> list[str]:
+    """The policy names of a comma-separated ``flag``; a ``UsageError`` for an unknown one."""
+    from sourceseek_jax.errors import UsageError
+
+    names = policy_names()
+    wanted = [n.strip() for n in text.split(",") if n.strip()]
+    unknown = [n for n in wanted if n not in names]
+    if unknown or not wanted:
+        given = unknown[0] if unknown else "(none)"
+        raise UsageError(f"{flag}: unknown policy {given}; allowed: {', '.join(names)}")
+    return wanted
+
+
+def load_checked_run(args):
+    """The run of ``--run``, and its worlds with the world flags applied; a ``UsageError`` for a non-run."""
+    from sourceseek_jax.errors import UsageError
+    from sourceseek_jax.runs import load_run
+
+    run_dir = Path(args.run)
+    if not (run_dir / "checkpoints").is_dir():
+        raise UsageError(f"--run {run_dir}: no checkpoints directory there")
+    run = load_run(run_dir)
+    return run, dataclasses.replace(run.config.env, **world_overrides(args))
+
+
 def main(argv=None) -> int:
     from sourceseek_jax.checkpoint import CheckpointError
     from sourceseek_jax.cli import Parser
     from sourceseek_jax.errors import UsageError, report
-    from sourceseek_jax.runs import load_run
 
     names = policy_names()
     parser = Parser(prog="python -m sourceseek_jax.evaluate", description=__doc__.splitlines()[0])
-    parser.add_argument("--run", required=True, help="run directory with checkpoints")
-    parser.add_argument(
-        "--split",
-        choices=tuple(SPLITS),
-        default="val",
-        help="held-out worlds: val (default) for tuning, test for the figures you report",
-    )
+    add_run_flags(parser, "held-out worlds: val (default) for tuning, test for the figures you report")
     parser.add_argument("--episodes", type=int, default=1000, help="held-out worlds per policy (default: 1000)")
-    parser.add_argument("--eval-seed", type=int, default=0, help="seed of the held-out worlds (default: 0)")
     parser.add_argument(
         "--policies",
         default=",".join(names),
@@ -172,18 +196,9 @@ def main(argv=None) -> int:
         args = parser.parse_args(argv)
         if args.episodes < 1:
             raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
-        wanted = [n.strip() for n in args.policies.split(",") if n.strip()]
-        unknown = [n for n in wanted if n not in names]
-        if unknown or not wanted:
-            raise UsageError(
-                f"--policies: unknown policy {unknown[0] if unknown else '(none)'}; allowed: {', '.join(names)}"
-            )
-        run_dir = Path(args.run)
-        if not (run_dir / "checkpoints").is_dir():
-            raise UsageError(f"--run {run_dir}: no checkpoints directory there")
-        run = load_run(run_dir)
-        overrides = world_overrides(args)
-        env_config = dataclasses.replace(run.config.env, **overrides)
+        wanted = chosen_policies(args.policies, "--policies")
+        run, env_config = load_checked_run(args)
+        run_dir, overrides = run.directory, world_overrides(args)
         if args.sweep:
             field, values = SWEEPS[args.sweep]
             if field in overrides:

@@ -20,7 +20,6 @@ from sourceseek_jax.frames import default_gl
 
 default_gl()  # before anything imports MuJoCo, which reads MUJOCO_GL once
 
-import dataclasses  # noqa: E402
 import os  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -87,12 +86,11 @@ def main(argv=None) -> int:
     from sourceseek_jax.checkpoint import CheckpointError
     from sourceseek_jax.cli import Parser
     from sourceseek_jax.errors import UsageError, report
-    from sourceseek_jax.evaluate import add_world_flags, policy_names, world_overrides
-    from sourceseek_jax.heldout import SPLITS
+    from sourceseek_jax.evaluate import add_run_flags, add_world_flags, chosen_policies, load_checked_run, policy_names
 
     names = policy_names()
     parser = Parser(prog="python -m sourceseek_jax.render", description=__doc__.splitlines()[0])
-    parser.add_argument("--run", required=True, help="run directory with checkpoints")
+    add_run_flags(parser, "held-out worlds of this split (default: val)")
     parser.add_argument(
         "--policy",
         default="agent",
@@ -100,10 +98,6 @@ def main(argv=None) -> int:
         "(default: agent; seed 0 of a multi-seed run)",
     )
     parser.add_argument("--episodes", type=int, default=1, help="held-out worlds, one after another (default: 1)")
-    parser.add_argument(
-        "--split", choices=tuple(SPLITS), default="val", help="held-out worlds of this split (default: val)"
-    )
-    parser.add_argument("--eval-seed", type=int, default=0, help="seed of the held-out worlds (default: 0)")
     parser.add_argument("--out", help="the video, .mp4 or .gif (default: both, in the run's videos/)")
     parser.add_argument("--fps", type=float, default=10.0, help="frames per second; 5 is real time (default: 10)")
     parser.add_argument("--viewer", help="also write the first world with the first policy's path as MJCF (.xml)")
@@ -114,14 +108,7 @@ def main(argv=None) -> int:
             raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
         if not args.fps > 0:
             raise UsageError(f"--fps must be > 0, got {args.fps}")
-        wanted = [n.strip() for n in args.policy.split(",") if n.strip()]
-        unknown = [n for n in wanted if n not in names]
-        if unknown or not wanted:
-            given = unknown[0] if unknown else "(none)"
-            raise UsageError(f"--policy: unknown policy {given}; allowed: {', '.join(names)}")
-        run_dir = Path(args.run)
-        if not (run_dir / "checkpoints").is_dir():
-            raise UsageError(f"--run {run_dir}: no checkpoints directory there")
+        wanted = chosen_policies(args.policy, "--policy")
         if args.out:
             _check_out(Path(args.out), "--out", FORMATS)
         if args.viewer:
@@ -131,10 +118,7 @@ def main(argv=None) -> int:
             import imageio  # noqa: F401
         except ImportError:
             raise UsageError("writing videos needs imageio: pip install -e '.[render]'") from None
-        from sourceseek_jax.runs import load_run
-
-        run = load_run(run_dir)
-        env_config = dataclasses.replace(run.config.env, **world_overrides(args))
+        run, env_config = load_checked_run(args)
     except (UsageError, ValueError, CheckpointError) as err:
         return report(PROG, err)
     return _render(args, run, env_config, wanted)
