@@ -16,7 +16,7 @@ from pathlib import Path
 
 from sourceseek_jax.cli import PROG, flag, parse_args
 from sourceseek_jax.config import Config
-from sourceseek_jax.errors import EXIT_USAGE, UsageError, report
+from sourceseek_jax.errors import EXIT_USAGE, UsageError, one_line, report
 from sourceseek_jax.runs import load_run_config, prepare_run_dir, run_dir_of
 
 
@@ -49,7 +49,7 @@ def check_scene(config: Config) -> None:
     try:
         physics.check_scene(config.env.scene_path, config.env.physics_dt_s)
     except physics.SceneError as err:
-        raise UsageError(f"--scene-path (--scene): {err}") from None
+        raise UsageError(f"--scene-path (--scene): {one_line(err)}") from None  # the path may hold a newline
 
 
 def device_mesh(config: Config, devices: int | None):

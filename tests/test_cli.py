@@ -171,3 +171,8 @@ class _captured_stderr:
     def __exit__(self, *exc):
         sys.stderr = self.saved
         return False
+
+
+def test_a_scene_path_with_a_newline_is_named_on_one_line():
+    message = _rejected(["--scene-path=a\nb"])  # found by the property test above
+    assert message is not None and "\n" not in message and "a\\nb" in message, message
