@@ -65,16 +65,27 @@ def test_a_checkpoint_of_another_layout_is_one_line_and_exit_2(tmp_path, capsys,
 
 @pytest.fixture(scope="module")
 def two_seed_run(tmp_path_factory):
-    """A tiny run of two seeds trained at once (one epoch), for the per-seed reports."""
-    from sourceseek_jax import launch
+    """A run directory of two seeds at their initial parameters, for the per-seed reports.
 
-    from .conftest import TINY_ARGV
+    What is reported per seed does not depend on training, so the checkpoint
+    is the state ``Trainer.init`` makes (each seed its own parameters):
+    compiling one training epoch would cost more than every test that uses it.
+    """
+    from sourceseek_jax import runs
+    from sourceseek_jax.agents.dqn.train import make_train
+    from sourceseek_jax.checkpoint import Checkpointer
 
-    root = tmp_path_factory.mktemp("seeds")
-    assert (
-        launch.main(TINY_ARGV + ["--num-seeds", "2", "--epochs", "1", "--runs-dir", str(root), "--run-name", "s"]) == 0
-    )
-    return root / "s"
+    from .conftest import tiny_config
+
+    run_dir = tmp_path_factory.mktemp("seeds") / "s"
+    run_dir.mkdir()
+    config = tiny_config(num_seeds=2, epochs=1)
+    runs.write_config(run_dir, config)
+    trainer = make_train(config)
+    checkpointer = Checkpointer(run_dir, keep=1)
+    checkpointer.save(1, jax.jit(trainer.init)(trainer.root_key()))
+    checkpointer.close()
+    return run_dir
 
 
 def test_a_multi_seed_run_is_reported_per_seed_and_over_seeds(two_seed_run, capsys):
