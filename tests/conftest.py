@@ -168,3 +168,10 @@ def small():
 @pytest.fixture(scope="session")
 def reset(env):
     return jax.jit(env.reset)  # compiled once: a reset run op by op costs seconds
+
+
+def the_error_line(capsys, prog: str) -> str:
+    """The one line a refused command printed on stderr, checked to be one line from ``prog``."""
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"{prog}: error: "), lines
+    return lines[0]

@@ -8,6 +8,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from .conftest import the_error_line
+
 
 def test_eval_json_schema(tiny_run, tmp_path):
     from sourceseek_jax import evaluate
@@ -140,8 +142,7 @@ def test_bad_evaluate_input_is_one_line_and_exit_2(tiny_run, extra, needle, caps
 
     before = sorted(p.name for p in tiny_run.iterdir())
     assert evaluate.main(["--run", str(tiny_run), *extra]) == 2
-    lines = capsys.readouterr().err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("evaluate: error: ") and needle in lines[0], lines
+    assert needle in the_error_line(capsys, "evaluate")
     assert sorted(p.name for p in tiny_run.iterdir()) == before  # nothing written
 
 
@@ -150,5 +151,4 @@ def test_a_run_without_checkpoints_is_one_line_and_exit_2(tmp_path, capsys):
 
     (tmp_path / "r").mkdir()
     assert evaluate.main(["--run", str(tmp_path / "r")]) == 2
-    lines = capsys.readouterr().err.strip().splitlines()
-    assert len(lines) == 1 and "no checkpoints" in lines[0], lines
+    assert "no checkpoints" in the_error_line(capsys, "evaluate")

@@ -10,6 +10,8 @@ import pytest
 from sourceseek_jax import frames, render
 from sourceseek_jax.config import EnvConfig
 
+from .conftest import the_error_line
+
 imageio = pytest.importorskip("imageio.v3")
 
 #: Short episodes keep the videos small: at most 1 + 24 frames per world.
@@ -113,12 +115,10 @@ def test_the_viewer_file_loads_in_mujoco_and_replays_the_path(tiny_run, tmp_path
 def test_bad_render_input_is_one_line_and_exit_2(tiny_run, extra, needle, capsys):
     before = sorted(p.name for p in tiny_run.iterdir())
     assert render.main(["--run", str(tiny_run), *extra]) == 2
-    lines = capsys.readouterr().err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("render: error: ") and needle in lines[0], lines
+    assert needle in the_error_line(capsys, "render")
     assert sorted(p.name for p in tiny_run.iterdir()) == before
 
 
 def test_an_unknown_run_is_one_line_and_exit_2(tmp_path, capsys):
     assert render.main(["--run", str(tmp_path / "nothing")]) == 2
-    lines = capsys.readouterr().err.strip().splitlines()
-    assert len(lines) == 1 and "no checkpoints" in lines[0], lines
+    assert "no checkpoints" in the_error_line(capsys, "render")
