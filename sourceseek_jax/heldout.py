@@ -49,8 +49,12 @@ def rollout(env: SourceSeekEnv, policy: Policy, keys: jax.Array, record_path: bo
     policy_keys = jax.vmap(lambda k: jax.random.fold_in(k, 1))(keys)
     memory = jax.vmap(policy.init)(jax.vmap(lambda k: jax.random.fold_in(k, 2))(keys))
 
+    def per_world(done, x):
+        """``done`` (worlds,) shaped to select along ``x``'s leading world axis."""
+        return done.reshape(done.shape + (1,) * (x.ndim - 1))
+
     def keep(done):
-        return lambda new, old: jnp.where(done.reshape(done.shape + (1,) * (new.ndim - 1)), old, new)
+        return lambda new, old: jnp.where(per_world(done, new), old, new)
 
     def advance(states, memory, done, t):
         act_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(policy_keys, t)
@@ -66,7 +70,7 @@ def rollout(env: SourceSeekEnv, policy: Policy, keys: jax.Array, record_path: bo
         def trace(states, done):
             signal = states.obs[:, observation.layout(env.config)["signal"]][:, 0]
             seen = (states.data.qpos[:, :3], states.data.qpos[:, 3:7], states.source_pos, signal)
-            return tuple(jnp.where(done.reshape(done.shape + (1,) * (x.ndim - 1)), jnp.nan, x) for x in seen)
+            return tuple(jnp.where(per_world(done, x), jnp.nan, x) for x in seen)
 
         def body(carry, t):
             states, memory, done = carry

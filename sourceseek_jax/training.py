@@ -90,7 +90,6 @@ def epoch_record(trainer: Trainer, epoch: int, metrics: dict, seconds: float) ->
     m = {k: np.asarray(v, np.float64) for k, v in metrics.items()}
     episodes = m["episodes"]
     per_episode = np.maximum(episodes, 1.0)
-    value = _value
 
     env_steps = iterations * cfg.env.num_envs * cfg.train.num_seeds
     updates = max(0, iterations - cfg.train.learning_starts) * cfg.train.updates_per_iteration
@@ -99,13 +98,13 @@ def epoch_record(trainer: Trainer, epoch: int, metrics: dict, seconds: float) ->
         "iterations": iterations,
         "env_steps": env_steps,
         "updates": updates,
-        "episodes": value(episodes),
-        "mean_return": value(np.where(episodes > 0, m["return_sum"] / per_episode, np.nan)),
-        "success_rate": value(m["successes"] / per_episode),
-        "collision_rate": value(m["collisions"] / per_episode),
-        "loss": value(m["loss"]),
-        "q_mean": value(m["q_mean"]),
-        "nonfinite_resets": value(m["nonfinite"]),
+        "episodes": _value(episodes),
+        "mean_return": _value(np.where(episodes > 0, m["return_sum"] / per_episode, np.nan)),
+        "success_rate": _value(m["successes"] / per_episode),
+        "collision_rate": _value(m["collisions"] / per_episode),
+        "loss": _value(m["loss"]),
+        "q_mean": _value(m["q_mean"]),
+        "nonfinite_resets": _value(m["nonfinite"]),
         "epsilon": round(trainer.epsilon_at(iterations - 1), 6),
         "learning_rate": trainer.learning_rate_at(updates),
         "env_steps_per_s": round(cfg.train.iterations_per_epoch * cfg.env.num_envs * cfg.train.num_seeds / seconds, 1),
