@@ -50,6 +50,13 @@ def _parse_tuple(text: str) -> tuple[int, ...]:
         raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
 
 
+def _parse_range(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(p) for p in text.split(",") if p.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or MIN,MAX, got {text!r}") from None
+
+
 def _parse_bool(text: str) -> bool:
     low = text.lower()
     if low in ("1", "true", "yes", "on"):
@@ -63,6 +70,8 @@ def _field_type(cls, field: dataclasses.Field):
     hint = typing.get_type_hints(cls)[field.name]
     if hint is bool:
         return _parse_bool, "BOOL"
+    if typing.get_origin(hint) is tuple and typing.get_args(hint) == (float, float):
+        return _parse_range, "X|MIN,MAX"
     if typing.get_origin(hint) is tuple:
         return _parse_tuple, "N,N,.."
     return hint, hint.__name__.upper()

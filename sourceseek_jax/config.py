@@ -75,6 +75,17 @@ def positive_ints(allowed: str) -> Check:
     return _rule(lambda v: len(v) >= 1 and all(x >= 1 for x in v), allowed)
 
 
+def a_range(lo: float, hi: float, left: str = "[", right: str = "]") -> Check:
+    """A per-world range ``(min, max)`` (a single value pins it) with both ends ``lo`` to ``hi`` and min <= max."""
+    inside = within(lo, hi, left, right).ok
+
+    def ok(v):
+        numbers = isinstance(v, tuple) and all(isinstance(x, float) for x in v)
+        return numbers and len(v) == 2 and inside(v[0], None) and inside(v[1], None) and v[0] <= v[1]
+
+    return _rule(ok, f"a value or a range MIN,MAX with MIN <= MAX, each in {left}{lo:g}, {hi:g}{right}")
+
+
 def relative(ok: Callable[[Any, Any], bool], allowed: Callable[[Any], str]) -> Check:
     """A rule against other fields of the same config."""
     return Check(ok, allowed, cross=True)
@@ -100,8 +111,9 @@ def validate(config) -> None:
     fields = dataclasses.fields(config)
     for f in fields:
         value = getattr(config, f.name)
-        if isinstance(value, float) and not math.isfinite(value):
-            raise ValueError(f"{f.name} must be a finite number, got {value!r}")
+        items = value if isinstance(value, tuple) else (value,)
+        if any(isinstance(v, float) and not math.isfinite(v) for v in items):
+            raise ValueError(f"{f.name} must be {'finite' if isinstance(value, tuple) else 'a finite number'}, got {value!r}")
     for cross in (False, True):
         for f in fields:
             value = getattr(config, f.name)
@@ -116,12 +128,41 @@ def _whole_substeps(control_period_s: float, config) -> bool:
     return control_period_s > 0 and math.isfinite(ratio) and abs(ratio - round(ratio)) < 1e-6 and round(ratio) >= 1
 
 
+#: EnvConfig fields that each world draws at reset, uniformly from their (min, max).
+RANGE_FIELDS = ("signal_noise_std", "los_attenuation", "source_speed_mps", "arena_size_m")
+
+
+def spawn_margin(arena_size_m):
+    """Distance kept between an arena's walls and a start or source position: min(2 m, side / 4).
+
+    Written with ``abs`` so that it takes a float or a jax array alike.
+    """
+    quarter = arena_size_m / 4
+    return (quarter + 2.0 - abs(quarter - 2.0)) / 2
+
+
+def as_range(value) -> tuple:
+    """``(min, max)`` of a range field: a single number (or a 1-tuple) pins both ends; other values pass through.
+
+    The ends are floats; a value that is not a number is left for ``validate`` to refuse.
+    """
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return (float(value), float(value))
+    if isinstance(value, (tuple, list)):
+        items = tuple(float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v for v in value)
+        return items * 2 if len(items) == 1 else items
+    return value
+
+
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
     """One drone world: physics, forest, source, sensor, reward and observation.
 
     Distances are metres, times seconds, speeds m/s. The arena is the square
-    ``[-arena_size_m/2, arena_size_m/2]^2`` from the ground up to ``ceiling_m``.
+    ``[-a/2, a/2]^2`` from the ground up to ``ceiling_m``, where the side ``a``
+    is each world's draw from ``arena_size_m``.  The fields in ``RANGE_FIELDS``
+    are ranges ``(min, max)`` that each world draws from at reset
+    (``sourceseek_jax.conditions``); a single value pins one.
     """
 
     num_envs: int = param(512, "worlds stepped in parallel", at_least(1, integer=True))
@@ -141,7 +182,12 @@ class EnvConfig:
             lambda c: f"in (drone_radius_m={c.drone_radius_m}, ceiling_m={c.ceiling_m})",
         ),
     )
-    arena_size_m: float = param(40.0, "side of the square arena, m", above(0))
+    arena_size_m: tuple[float, float] = param(
+        (40.0, 40.0),
+        "side of the square arena, m, drawn per world from MIN,MAX; num_trees trunks stand in the largest, "
+        "and a smaller arena keeps those inside it (the same density)",
+        a_range(0, 10_000, left="("),
+    )
     ceiling_m: float = param(8.0, "top of the arena, m; flying above it is leaving the arena")
     num_trees: int = param(
         40,
@@ -151,7 +197,7 @@ class EnvConfig:
             relative(
                 lambda v, c: v <= c.forest_capacity,
                 lambda c: (
-                    f"<= {c.forest_capacity} for arena_size_m={c.arena_size_m}, "
+                    f"<= {c.forest_capacity} for arena_size_m={c.largest_arena_m:g}, "
                     f"tree_radius_max_m={c.tree_radius_max_m}, tree_gap_m={c.tree_gap_m}, keep_out_m={c.keep_out_m}"
                 ),
             ),
@@ -176,8 +222,8 @@ class EnvConfig:
         10.0,
         "least horizontal start-to-source distance, m",
         relative(
-            lambda v, c: 0 <= v <= c.arena_size_m - 2 * c.spawn_margin_m,
-            lambda c: f"in [0, {c.arena_size_m - 2 * c.spawn_margin_m:g}] (the spawn area's side)",
+            lambda v, c: 0 <= v <= c.smallest_arena_m - 2 * c.spawn_margin_m,
+            lambda c: f"in [0, {c.smallest_arena_m - 2 * c.spawn_margin_m:g}] (the smallest spawn area's side)",
         ),
     )
     source_height_m: float = param(
@@ -185,12 +231,25 @@ class EnvConfig:
         "height of the heat centre of the person, m",
         relative(lambda v, c: 0 <= v < c.ceiling_m, lambda c: f"in [0, ceiling_m={c.ceiling_m})"),
     )
-    source_speed_mps: float = param(0.0, "random-walk speed of the source, m/s; 0 stands still", at_least(0))
+    source_turn_std_rad: float = param(
+        0.5, "std of the walking source's heading change per control step, radians", at_least(0)
+    )
+    source_speed_mps: tuple[float, float] = param(
+        (0.0, 0.0),
+        "random-walk speed of the source, m/s, drawn per world from MIN,MAX; 0 stands still",
+        a_range(0, 5),
+    )
     signal_gain: float = param(0.1, "a2 of the signal S = 1 / (a2 d + c) (seed eq. 4-5)", above(0))
     signal_offset: float = param(0.1, "c of the signal S = 1 / (a2 d + c)", above(0))
-    signal_noise_std: float = param(0.0, "std of multiplicative Gaussian signal noise; 0 is off", at_least(0))
-    los_attenuation: float = param(
-        1.0, "signal factor per trunk on the line of sight; 1 is off", within(0, 1, left="(")
+    signal_noise_std: tuple[float, float] = param(
+        (0.0, 0.0),
+        "std of multiplicative Gaussian signal noise, drawn per world from MIN,MAX (fresh noise every step); 0 is off",
+        a_range(0, 1),
+    )
+    los_attenuation: tuple[float, float] = param(
+        (1.0, 1.0),
+        "signal factor per trunk on the line of sight, drawn per world from MIN,MAX; 1 is off",
+        a_range(0, 1, left="("),
     )
     reward_distance_factor: float = param(0.001, "a1 of the step reward -a1 d (seed eq. 3, 5)", at_least(0))
     goal_reward: float = param(1000.0, "reward for reaching the source (terminal)")
@@ -198,10 +257,19 @@ class EnvConfig:
     goal_radius_m: float = param(
         2.0,
         "the source is reached below this distance, m",
-        relative(lambda v, c: 0 < v < c.arena_size_m / 2, lambda c: f"in (0, arena_size_m/2={c.arena_size_m / 2})"),
+        relative(
+            lambda v, c: 0 < v < c.smallest_arena_m / 2,
+            lambda c: f"in (0, arena_size_m/2={c.smallest_arena_m / 2:g}) (the smallest arena)",
+        ),
     )
     horizon_factor: float = param(3.0, "k of the episode length N = ceil(k d0 / (speed * control_period))", above(0))
     max_episode_steps: int = param(500, "cap on the episode length N", at_least(1))
+    observe_position: bool = param(False, "observe the drone's horizontal position in the search area (GPS)")
+    belief_particles: int = param(
+        0,
+        "particles of the onboard filter over the source position whose summary is observed (`belief`); 0 is off",
+        _rule(lambda v: 0 <= v <= 4096, "an integer in [0, 4096]"),
+    )
     history_length: int = param(4, "H: previous signals and actions in the observation", at_least(1))
     depth_azimuths: int = param(16, "A: azimuths of the depth ring", at_least(1))
     depth_elevations: int = param(1, "E: elevations of the depth ring", at_least(1))
@@ -217,6 +285,8 @@ class EnvConfig:
     )
 
     def __post_init__(self):
+        for name in RANGE_FIELDS:
+            object.__setattr__(self, name, as_range(getattr(self, name)))
         validate(self)
 
     # Derived quantities -------------------------------------------------
@@ -226,16 +296,25 @@ class EnvConfig:
         return int(round(self.control_period_s / self.physics_dt_s))
 
     @property
+    def smallest_arena_m(self) -> float:
+        return self.arena_size_m[0]
+
+    @property
+    def largest_arena_m(self) -> float:
+        """The side of the square the forest is sampled over."""
+        return self.arena_size_m[1]
+
+    @property
     def spawn_margin_m(self) -> float:
-        """Distance kept between the arena walls and a start or source position."""
-        return min(2.0, self.arena_size_m / 4)
+        """Distance kept between the smallest arena's walls and a start or source position (``spawn_margin``)."""
+        return spawn_margin(self.smallest_arena_m)
 
     def _max_cells_per_side(self) -> int:
-        return max(1, int(math.floor(self.arena_size_m / (2 * self.tree_radius_max_m + self.tree_gap_m))))
+        return max(1, int(math.floor(self.largest_arena_m / (2 * self.tree_radius_max_m + self.tree_gap_m))))
 
     def _free_cells(self, side: int) -> int:
         """Grid cells that stay usable whatever the start and source positions."""
-        cell = self.arena_size_m / side
+        cell = self.largest_arena_m / side
         # Each keep-out disc (grown by a trunk radius) touches at most span^2 cells.
         span = int(math.ceil(2 * (self.keep_out_m + self.tree_radius_max_m) / cell)) + 1
         return max(0, side * side - 2 * span * span)
@@ -363,6 +442,25 @@ def default_config() -> Config:
     return Config(env=EnvConfig(), train=TrainConfig())
 
 
+#: The realistic task of the ``field`` preset: every world draws its sensing from
+#: these ranges (noise fresh each step), 120 trunks per 100 m x 100 m, and the
+#: drone knows where it is in the search area and keeps a particle filter.
+FIELD_TASK = {
+    "signal_noise_std": (0.0, 0.15),
+    "los_attenuation": (0.6, 1.0),
+    "source_speed_mps": (0.0, 1.2),
+    "arena_size_m": (30.0, 100.0),
+    "num_trees": 120,
+    "observe_position": True,
+    "belief_particles": 256,
+}
+
+
+def field_config() -> Config:
+    """The ``field`` preset: the realistic task (``FIELD_TASK``) with the default learner."""
+    return Config(env=EnvConfig(**FIELD_TASK), train=TrainConfig())
+
+
 def seed_config() -> Config:
     """The ``seed`` preset: the report's learner settings (SEED_NOTES.md)."""
     return Config(
@@ -394,4 +492,4 @@ def seed_config() -> Config:
     )
 
 
-PRESETS = {"default": default_config, "seed": seed_config}
+PRESETS = {"default": default_config, "field": field_config, "seed": seed_config}

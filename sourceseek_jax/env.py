@@ -13,18 +13,18 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from sourceseek_jax import belief as belief_lib
+from sourceseek_jax import conditions as conditions_lib
 from sourceseek_jax import observation
 from sourceseek_jax import reward as reward_lib
 from sourceseek_jax.actions import DIRECTIONS, NUM_ACTIONS
-from sourceseek_jax.config import EnvConfig
+from sourceseek_jax.config import EnvConfig, spawn_margin
 from sourceseek_jax.forest import Forest, cast_rays, ray_directions, sample_forest, trunk_collision
 from sourceseek_jax.physics import Quadrotor, mjx
 from sourceseek_jax.sensing import heat_signal
 
 #: Candidate source positions drawn per reset; the first far enough from the start is used.
 _SOURCE_CANDIDATES = 16
-#: Std of the walking source's heading change per control step, radians.
-_SOURCE_TURN_STD_RAD = 0.5
 
 #: What ``step`` reports of a world besides its weighted task reward terms (``reward/<name>``).
 OUTCOME_METRICS = (
@@ -44,15 +44,15 @@ OUTCOME_METRICS = (
 )
 
 
-def clearance(pos: jax.Array, forest: Forest, config: EnvConfig) -> jax.Array:
-    """How far the drone at ``pos`` (3,) is from counting as collided, metres.
+def clearance(pos: jax.Array, forest: Forest, config: EnvConfig, arena_size_m) -> jax.Array:
+    """How far the drone at ``pos`` (3,) is from counting as collided, metres, in an arena of side ``arena_size_m``.
 
     The least of: its surface to a trunk's, its surface to the ground, its
     centre to an arena wall or the ceiling (the rules ``step`` applies).
     Negative past one of them.
     """
     r = config.drone_radius_m
-    half = config.arena_size_m / 2
+    half = arena_size_m / 2
     gap = jnp.linalg.norm(pos[:2] - forest.xy, axis=-1) - forest.radius - r
     trunk = jnp.min(jnp.where(forest.active & (pos[2] - r < forest.height), gap, jnp.inf), initial=jnp.inf)
     bounds = jnp.stack([pos[2] - r, config.ceiling_m - pos[2], half - jnp.abs(pos[0]), half - jnp.abs(pos[1])])
@@ -65,6 +65,8 @@ class EnvState:
 
     data: mjx.Data
     forest: Forest
+    conditions: conditions_lib.Conditions  # this world's draw of the sensing ranges, never observed
+    belief: belief_lib.Belief | None  # the onboard filter (``belief_particles`` > 0), else None
     source_pos: jax.Array  # (3,)
     source_heading: jax.Array  # () radians, for the walking source
     start_pos: jax.Array  # (3,)
@@ -98,6 +100,7 @@ class SourceSeekEnv:
         self.ray_directions = jnp.asarray(ray_directions(config))
         self.action_velocities = jnp.asarray(DIRECTIONS * config.scaling_factor_mps)
         self.metric_names = tuple(map(reward_lib.metric_name, reward_lib.TASK_TERMS)) + OUTCOME_METRICS
+        self.sensor_model = belief_lib.SensorModel.of(config)
 
     @property
     def observation_size(self) -> int:
@@ -108,19 +111,34 @@ class SourceSeekEnv:
         return NUM_ACTIONS
 
     # ------------------------------------------------------------------
-    def _observe(self, pos, velocity, signal, signal_history, action_history, forest) -> jax.Array:
+    def _believe(self, belief, key, pos, signal, arena):
+        """The onboard filter after the reading ``signal`` at ``pos`` (3,); None when it is off.
+
+        It knows the search area (side ``arena``), where the source may stand.
+        """
+        if belief is None:
+            return None
+        bound = arena / 2 - spawn_margin(arena)
+        return belief_lib.update(belief, key, pos[:2], pos[2], signal, self.sensor_model, bound)
+
+    def _observe(self, pos, velocity, signal, signal_history, action_history, forest, belief, arena) -> jax.Array:
         mode = self.config.depth_mode
         half_width = np.pi / self.config.depth_azimuths if mode != "ray" else 0.0
         depth = cast_rays(
             pos, self.ray_directions, forest, self.config.depth_max_range_m, half_width, min_pool=mode == "minpool"
         )
-        readings = observation.Readings(pos, velocity, signal, signal_history, action_history, depth)
+        summary = (
+            jnp.zeros(0)
+            if belief is None
+            else jnp.concatenate([belief_lib.mean(belief) - pos[:2], belief_lib.spread(belief)])
+        )
+        readings = observation.Readings(pos, velocity, signal, signal_history, action_history, depth, summary, arena)
         return observation.observe(self.config, readings)
 
-    def _sample_positions(self, key):
+    def _sample_positions(self, key, arena_size_m):
         cfg = self.config
-        lo = -cfg.arena_size_m / 2 + cfg.spawn_margin_m
-        hi = cfg.arena_size_m / 2 - cfg.spawn_margin_m
+        hi = arena_size_m / 2 - spawn_margin(arena_size_m)
+        lo = -hi
         k_start, k_source = jax.random.split(key)
         start_xy = jax.random.uniform(k_start, (2,), minval=lo, maxval=hi)
         candidates = jax.random.uniform(k_source, (_SOURCE_CANDIDATES, 2), minval=lo, maxval=hi)
@@ -134,23 +152,30 @@ class SourceSeekEnv:
         """A new world: forest, start and source drawn from ``key``."""
         cfg = self.config
         k_pos, k_forest, k_signal, k_heading, k_next = jax.random.split(key, 5)
-        start_xy, source_xy = self._sample_positions(k_pos)
-        forest = sample_forest(k_forest, cfg, start_xy, source_xy)
+        # Folded in, not split off, so the other draws are those of a world without ranges.
+        conditions = conditions_lib.draw(jax.random.fold_in(key, 1), cfg)
+        arena = conditions.arena_size_m
+        start_xy, source_xy = self._sample_positions(k_pos, arena)
+        forest = sample_forest(k_forest, cfg, start_xy, source_xy, arena)
         start = jnp.concatenate([start_xy, jnp.array([cfg.start_altitude_m])])
         source = jnp.concatenate([source_xy, jnp.array([cfg.source_height_m])])
-        sensed = heat_signal(start, source, forest, cfg, k_signal)
+        sensed = heat_signal(start, source, forest, cfg, conditions, k_signal)
+        empty = belief_lib.empty(cfg.belief_particles) if cfg.belief_particles else None
+        belief = self._believe(empty, jax.random.fold_in(key, 2), start, sensed["signal"], arena)
         step_length = cfg.scaling_factor_mps * cfg.control_period_s
         horizon = jnp.ceil(cfg.horizon_factor * sensed["distance_m"] / step_length)
         history = jnp.full((cfg.history_length,), sensed["signal"])
         no_actions = jnp.full((cfg.history_length,), -1, jnp.int32)
-        obs = self._observe(start, jnp.zeros(3), sensed["signal"], history, no_actions, forest)
+        obs = self._observe(start, jnp.zeros(3), sensed["signal"], history, no_actions, forest, belief, arena)
         metrics = {k: jnp.zeros((), jnp.float32) for k in self.metric_names}
         metrics["distance_m"] = sensed["distance_m"]
-        metrics["clearance_m"] = clearance(start, forest, cfg)
+        metrics["clearance_m"] = clearance(start, forest, cfg, arena)
         metrics["signal"] = sensed["signal"]
         return EnvState(
             data=self.quadrotor.init_data(start),
             forest=forest,
+            conditions=conditions,
+            belief=belief,
             source_pos=source,
             source_heading=jax.random.uniform(k_heading, (), maxval=2 * jnp.pi),
             start_pos=start,
@@ -173,10 +198,11 @@ class SourceSeekEnv:
 
     def _walk_source(self, state: EnvState, key: jax.Array):
         cfg = self.config
-        heading = state.source_heading + _SOURCE_TURN_STD_RAD * jax.random.normal(key, ())
-        move = cfg.source_speed_mps * cfg.control_period_s
+        heading = state.source_heading + cfg.source_turn_std_rad * jax.random.normal(key, ())
+        move = state.conditions.source_speed_mps * cfg.control_period_s
         xy = state.source_pos[:2] + move * jnp.array([jnp.cos(heading), jnp.sin(heading)])
-        bound = cfg.arena_size_m / 2 - cfg.spawn_margin_m
+        arena = state.conditions.arena_size_m
+        bound = arena / 2 - spawn_margin(arena)
         # Turn back at the edge of the spawn area.
         outside = jnp.any(jnp.abs(xy) > bound)
         heading = jnp.where(outside, heading + jnp.pi, heading)
@@ -204,20 +230,23 @@ class SourceSeekEnv:
         velocity = jnp.where(finite, data.qvel[:3], 0.0)
         source_pos, source_heading = self._walk_source(state, k_walk)
 
-        half = cfg.arena_size_m / 2
+        half = state.conditions.arena_size_m / 2
         hit_trunk = trunk_collision(prev_pos, pos, state.forest, cfg.drone_radius_m)
         hit_ground = pos[2] < cfg.drone_radius_m
         out_of_arena = jnp.any(jnp.abs(pos[:2]) > half) | (pos[2] > cfg.ceiling_m)
         collided = (hit_trunk | hit_ground | out_of_arena) & finite
-        sensed = heat_signal(pos, source_pos, state.forest, cfg, k_signal)
+        sensed = heat_signal(pos, source_pos, state.forest, cfg, state.conditions, k_signal)
         reached = (sensed["distance_m"] < cfg.goal_radius_m) & finite
         terms = reward_lib.reward_terms(sensed["distance_m"], reached, collided, cfg)
         reward = jnp.where(finite, terms["total"], 0.0)
-        free = clearance(pos, state.forest, cfg)
+        free = clearance(pos, state.forest, cfg, state.conditions.arena_size_m)
 
         signal_history = jnp.concatenate([state.obs[0:1], state.signal_history[:-1]])
         action_history = jnp.concatenate([action[None], state.action_history[:-1]])
-        obs = self._observe(pos, velocity, sensed["signal"], signal_history, action_history, state.forest)
+        belief = self._believe(
+            state.belief, jax.random.fold_in(state.key, 1), pos, sensed["signal"], state.conditions.arena_size_m
+        )
+        obs = self._observe(pos, velocity, sensed["signal"], signal_history, action_history, state.forest, belief, half * 2)
         step_count = state.step_count + 1
         path_length = state.path_length_m + jnp.linalg.norm(pos - prev_pos)
         episode_return = state.episode_return + reward
@@ -247,6 +276,7 @@ class SourceSeekEnv:
             data=jax.tree.map(lambda new, old: jnp.where(finite, new, old), data, state.data),
             source_pos=source_pos,
             source_heading=source_heading,
+            belief=belief,
             signal_history=signal_history,
             action_history=action_history,
             step_count=step_count,

@@ -93,6 +93,22 @@ def format_spread(name: str, spread: dict) -> str:
     )
 
 
+def format_by_condition(rows: dict) -> str:
+    """Success (collision) of every policy in bins of each range field its worlds drew; empty if none varied."""
+    lines = []
+    first = next(iter(rows.values()), {})
+    for field, bins in first.get("by_condition", {}).items():
+        heads = [f"{b['low']:.3g}-{b['high']:.3g}" for b in bins]
+        lines.append(f"success (collision) by {field}: " + ", ".join(f"{h} ({b['episodes']})" for h, b in zip(heads, bins)))
+        for name, row in rows.items():
+            cells = [
+                "-" if b["success_rate"] is None else f"{b['success_rate']:.2f} ({b['collision_rate']:.2f})"
+                for b in row["by_condition"][field]
+            ]
+            lines.append(f"  {name:<17}" + "  ".join(f"{c:>13}" for c in cells))
+    return "\n".join(lines)
+
+
 def format_sweep(sweep: dict) -> str:
     """The sweep's success and collision rates, a row per policy and a column per value."""
     values = sweep["values"]
@@ -235,6 +251,8 @@ def main(argv=None) -> int:
     policies = {**agents, **_pick(baseline_policies(env_config), wanted)}
     rows = evaluate_policies(env_config, policies, args.episodes, args.eval_seed, args.split)
     print(format_table(rows))
+    if breakdown := format_by_condition(rows):
+        print(breakdown)
     summary = {**common, "policies": rows}
     if len(agents) > 1:
         summary["agent_over_seeds"] = seed_spread([rows[n] for n in agents])

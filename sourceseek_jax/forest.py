@@ -24,30 +24,35 @@ class Forest:
     active: jax.Array  # (T,) bool
 
 
-def sample_forest(key: jax.Array, config: EnvConfig, start_xy: jax.Array, source_xy: jax.Array) -> Forest:
-    """Samples ``config.num_trees`` trunks on a jittered grid, one per cell.
+def sample_forest(
+    key: jax.Array, config: EnvConfig, start_xy: jax.Array, source_xy: jax.Array, arena_size_m: jax.Array
+) -> Forest:
+    """Samples ``config.num_trees`` trunks on a jittered grid over the largest arena, one per cell.
 
     Each trunk centre stays ``tree_radius_max_m + tree_gap_m / 2`` inside its
     cell, so two trunk surfaces are at least ``tree_gap_m`` apart.  Cells whose
     trunk would come within ``keep_out_m`` of the start or the source are
-    chosen last; the config guarantees enough remaining cells.
+    chosen last; the config guarantees enough remaining cells.  Trunks whose
+    centre lies outside this world's arena (side ``arena_size_m``, centred
+    like the largest) are inactive, so a smaller arena has the same density.
 
     Args:
       key: PRNG key.
       config: world config.
       start_xy: (2,) drone start, metres.
       source_xy: (2,) source position, metres.
+      arena_size_m: () this world's arena side, metres.
 
     Returns:
       The forest.
     """
     side = config.forest_cells_per_side
     n_cells = side * side
-    cell = config.arena_size_m / side
+    cell = config.largest_arena_m / side
     margin = config.tree_radius_max_m + config.tree_gap_m / 2
     k_jitter, k_radius, k_height, k_order = jax.random.split(key, 4)
     ij = np.stack(np.meshgrid(np.arange(side), np.arange(side), indexing="ij"), -1).reshape(-1, 2)
-    lower = -config.arena_size_m / 2 + ij * cell + margin
+    lower = -config.largest_arena_m / 2 + ij * cell + margin
     room = max(cell - 2 * margin, 0.0)
     xy = jnp.asarray(lower, jnp.float32) + room * jax.random.uniform(k_jitter, (n_cells, 2))
     radius = jax.random.uniform(k_radius, (n_cells,), minval=config.tree_radius_min_m, maxval=config.tree_radius_max_m)
@@ -56,7 +61,8 @@ def sample_forest(key: jax.Array, config: EnvConfig, start_xy: jax.Array, source
     allowed = (jnp.linalg.norm(xy - start_xy, axis=-1) >= clear) & (jnp.linalg.norm(xy - source_xy, axis=-1) >= clear)
     priority = jax.random.uniform(k_order, (n_cells,)) + jnp.where(allowed, 0.0, 2.0)
     _, chosen = jax.lax.top_k(-priority, config.num_trees)
-    return Forest(xy=xy[chosen], radius=radius[chosen], height=height[chosen], active=allowed[chosen])
+    inside = jnp.all(jnp.abs(xy[chosen]) < arena_size_m / 2, axis=-1)
+    return Forest(xy=xy[chosen], radius=radius[chosen], height=height[chosen], active=allowed[chosen] & inside)
 
 
 def segment_point_distance(a: jax.Array, b: jax.Array, p: jax.Array) -> jax.Array:

@@ -110,12 +110,15 @@ class MapView:
     Args:
       config: the world's ``EnvConfig``.
       forest: the world's trunks (``xy``, ``radius``, ``active``; numpy).
+      arena_size_m: the world's arena side, m.
       title: the panel's name (the policy).
       steps: the length of the time axis.
       width, height: pixels.
     """
 
-    def __init__(self, config, forest, title: str, steps: int, width: int = WIDTH, height: int = WIDTH):
+    def __init__(
+        self, config, forest, arena_size_m: float, title: str, steps: int, width: int = WIDTH, height: int = WIDTH
+    ):
         import matplotlib
 
         matplotlib.use("Agg")
@@ -127,7 +130,7 @@ class MapView:
         FigureCanvasAgg(self.fig)
         self.ax = self.fig.add_axes((0.02, 0.27, 0.96, 0.64))
         self.signal_ax = self.fig.add_axes((0.12, 0.05, 0.84, 0.16))
-        half = config.arena_size_m / 2
+        half = arena_size_m / 2
         for xy, r, on in zip(np.asarray(forest.xy), np.asarray(forest.radius), np.asarray(forest.active), strict=True):
             if on:
                 self.ax.add_patch(matplotlib.patches.Circle(xy, r, color="saddlebrown"))
@@ -191,8 +194,8 @@ class EpisodeView:
     def __init__(self, config, world, title: str, steps: int, gl: bool):
         from sourceseek_jax.scene import world_mjcf  # imports MuJoCo: after ``default_gl``
 
-        self.map = MapView(config, world.forest, title, steps)
-        self.chase = ChaseView(world_mjcf(world, config.scene_path, config.arena_size_m)) if gl else None
+        self.map = MapView(config, world.forest, float(world.conditions.arena_size_m), title, steps)
+        self.chase = ChaseView(world_mjcf(world, config.scene_path)) if gl else None
         self.heading = None
 
     def frame(self, positions, attitude, source, signals, t: int, outcome: str | None) -> np.ndarray:

@@ -18,13 +18,15 @@ import numpy as np
 
 from sourceseek_jax import observation
 from sourceseek_jax.agents.policy import FunctionPolicy, Policy, what_it_sees
-from sourceseek_jax.config import EnvConfig
+from sourceseek_jax.config import RANGE_FIELDS, EnvConfig
 from sourceseek_jax.env import SourceSeekEnv
 
 #: The key domain of each held-out split.  ``val`` holds the worlds the presets
 #: were tuned on; ``test`` worlds are for the figures that are reported.
 SPLITS = {"val": 0x5EED_E7A1 % (2**31), "test": 0x7E57_0B5D % (2**31)}
 OUTCOMES = ("success", "collision", "timeout")
+#: Equal-width bins of each varied range field in ``summarize``'s ``by_condition``.
+CONDITION_BINS = 3
 
 
 def eval_keys(split: str, eval_seed: int, episodes: int) -> jax.Array:
@@ -37,7 +39,8 @@ def rollout(env: SourceSeekEnv, policy: Policy, keys: jax.Array, record_path: bo
 
     Returns:
       Dict of per-world arrays: ``outcome`` (0 success, 1 collision, 2 timeout),
-      ``steps``, ``path_length_m``, ``start_distance_m``; with ``record_path``
+      ``steps``, ``path_length_m``, ``start_distance_m``, the world's draw of
+      each range field (``conditions/<field>``); with ``record_path``
       also, for the reset and every step (T = max_episode_steps + 1),
       ``positions`` (T, worlds, 3) and ``attitude`` (T, worlds, 4, the
       drone's quaternion), ``source`` (T, worlds, 3) and ``signal`` (T,
@@ -103,6 +106,7 @@ def rollout(env: SourceSeekEnv, policy: Policy, keys: jax.Array, record_path: bo
         "out_of_arena": m["out_of_arena"],
         **start,
     }
+    out.update({f"conditions/{k}": getattr(states.conditions, k) for k in RANGE_FIELDS})
     if record_path:
         out.update(zip(("positions", "attitude", "source", "signal"), recorded, strict=True))
     return out
@@ -139,7 +143,36 @@ def summarize(result: dict) -> dict:
     row["collisions_by_cause"] = {
         k: int(np.sum(np.asarray(result[k])[crashed] > 0)) for k in ("hit_trunk", "hit_ground", "out_of_arena")
     }
+    row["by_condition"] = by_condition(result)
     return row
+
+
+def by_condition(result: dict) -> dict:
+    """Success and collision rates in equal-width bins of each range field the worlds drew differently.
+
+    Returns:
+      ``{field: [{"low", "high", "episodes", "success_rate", "collision_rate"}, ...]}``,
+      empty when every field was pinned.
+    """
+    outcome = np.asarray(result["outcome"])
+    out = {}
+    for field in RANGE_FIELDS:
+        values = np.asarray(result.get(f"conditions/{field}", []), np.float64)
+        if values.size == 0 or values.min() == values.max():
+            continue
+        edges = np.linspace(values.min(), values.max(), CONDITION_BINS + 1)
+        which = np.clip(np.searchsorted(edges, values, side="right") - 1, 0, CONDITION_BINS - 1)
+        out[field] = [
+            {
+                "low": float(edges[b]),
+                "high": float(edges[b + 1]),
+                "episodes": int(np.sum(which == b)),
+                "success_rate": float(np.mean(outcome[which == b] == 0)) if np.any(which == b) else None,
+                "collision_rate": float(np.mean(outcome[which == b] == 1)) if np.any(which == b) else None,
+            }
+            for b in range(CONDITION_BINS)
+        ]
+    return out
 
 
 def evaluate_policies(

@@ -38,6 +38,8 @@ class Readings(NamedTuple):
     signal_history: jax.Array  # (H,) previous signals, newest first
     action_history: jax.Array  # (H,) int32 previous actions, newest first, -1 before the first
     depth_m: jax.Array  # (A E,) range to a trunk or the ground per ray or sector, m
+    belief: jax.Array  # (4,) the onboard filter's offset to the source estimate and its spread, m; (0,) when off
+    arena_size_m: jax.Array  # () side of the search area, m
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,6 +78,19 @@ def _encode_signal_history(parts: dict, cfg: EnvConfig) -> jax.Array:
     # The differences between consecutive log readings carry the gradient.
     log_s = log_signal(jnp.concatenate([parts["signal"], parts["signal_history"]], axis=-1))
     return jnp.concatenate([log_s[..., 1:], 10.0 * (log_s[..., :-1] - log_s[..., 1:])], axis=-1)
+
+
+def _encode_position(parts: dict, cfg: EnvConfig) -> jax.Array:
+    # Where the walls are: the position as a share of the half side, and that half side.
+    half = parts["position"][..., 2:]
+    return jnp.concatenate([parts["position"][..., :2] / half, half / 50.0], axis=-1)
+
+
+def _encode_belief(parts: dict, cfg: EnvConfig) -> jax.Array:
+    # The bearing as a unit vector, and the range and spread on a log scale.
+    offset, std = parts["belief"][..., :2], parts["belief"][..., 2:]
+    far = jnp.linalg.norm(offset, axis=-1, keepdims=True)
+    return jnp.concatenate([offset / jnp.maximum(far, 0.5), jnp.log1p(far) / 3, jnp.log1p(std) / 3], axis=-1)
 
 
 def _encode_depth(parts: dict, cfg: EnvConfig) -> jax.Array:
@@ -128,6 +143,26 @@ TERMS: tuple[Term, ...] = (
         encode=lambda parts, cfg: parts["altitude"] / cfg.ceiling_m,
     ),
     Term(
+        "position",
+        lambda cfg: 3 if cfg.observe_position else 0,
+        lambda r, cfg: (
+            jnp.concatenate([r.pos[:2], r.arena_size_m[None] / 2]) if cfg.observe_position else r.pos[:0]
+        ),
+        "horizontal position in the search area (GPS) from its centre, and the area's half side, m; "
+        "with `observe_position`",
+        "3 or 0",
+        encode=_encode_position,
+    ),
+    Term(
+        "belief",
+        lambda cfg: 4 if cfg.belief_particles else 0,
+        lambda r, cfg: r.belief,
+        "the onboard particle filter's offset from the drone to its estimate of the source, and its "
+        "std along x and y, m; with `belief_particles` > 0",
+        "4 or 0",
+        encode=_encode_belief,
+    ),
+    Term(
         "depth",
         lambda cfg: cfg.depth_azimuths * cfg.depth_elevations,
         lambda r, cfg: r.depth_m / cfg.depth_max_range_m,
@@ -164,6 +199,8 @@ def network_inputs(config: EnvConfig, obs: jax.Array) -> tuple[jax.Array, jax.Ar
     parts = {name: obs[..., s] for name, s in layout(config).items()}
     ring, flat = [], []
     for term in TERMS:
+        if term.size(config) == 0:
+            continue
         encoded = parts[term.name] if term.encode is None else term.encode(parts, config)
         (ring if term.ring else flat).append(encoded)
     return jnp.concatenate(ring, axis=-1), jnp.concatenate(flat, axis=-1)

@@ -85,12 +85,11 @@ def plot_trajectories(env_config, worlds, paths: dict, path: Path) -> Path:
     from sourceseek_jax.sensing import signal_strength
 
     n = worlds.obs.shape[0]
-    half = env_config.arena_size_m / 2
     fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 4.4), dpi=110, squeeze=False)
-    grid = np.linspace(-half, half, 160)
-    gx, gy = np.meshgrid(grid, grid)
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for w, ax in enumerate(axes[0]):
+        half = float(worlds.conditions.arena_size_m[w]) / 2
+        gx, gy = np.meshgrid(np.linspace(-half, half, 160), np.linspace(-half, half, 160))
         src = np.asarray(worlds.source_pos[w])
         d = np.sqrt((gx - src[0]) ** 2 + (gy - src[1]) ** 2 + (env_config.start_altitude_m - src[2]) ** 2)
         field = signal_strength(d, env_config.signal_gain, env_config.signal_offset)

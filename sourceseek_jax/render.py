@@ -174,7 +174,7 @@ def _render(args, run, env_config, wanted: list[str]) -> int:
         print(f"wrote {write_video(out, frames, args.fps)} ({len(frames)} frames of {width}x{height})")
     if args.viewer:
         first = wanted[0]
-        path = write_world_mjcf(world(0), env_config.scene_path, args.viewer, env_config.arena_size_m, trace(first, 0))
+        path = write_world_mjcf(world(0), env_config.scene_path, args.viewer, trace(first, 0))
         print(f"wrote {path}: world 0 with {first}'s path; open it with python -m mujoco.viewer --mjcf {path}")
     return 0
 

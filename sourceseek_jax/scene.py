@@ -25,14 +25,14 @@ _GHOST_EVERY = 2
 
 
 def world_mjcf(
-    state: EnvState, scene_path: str | os.PathLike, arena_size_m: float = 40.0, path: dict | None = None
+    state: EnvState, scene_path: str | os.PathLike, path: dict | None = None
 ) -> str:
     """MJCF text of one (unbatched) world state, drone placed where it is.
 
     Args:
-      state: the world (its drone, forest and source).
+      state: the world (its drone, forest, source and arena: the ground is
+        drawn as wide as its arena, and a little more).
       scene_path: the drone's MJCF scene.
-      arena_size_m: the ground is drawn this wide, and a little more.
       path: optionally a flown episode of this world: ``positions`` (T, 3),
         ``attitude`` (T, 4) and ``source`` (T, 3), NaN rows after its end
         (``heldout.rollout(..., record_path=True)`` for one world).  Adds
@@ -59,7 +59,7 @@ def world_mjcf(
     world = root.find("worldbody")
     ground = world.find("geom[@name='ground']")
     if ground is not None:
-        half = arena_size_m / 2 + 10
+        half = float(state.conditions.arena_size_m) / 2 + 10
         ground.set("size", f"{half:g} {half:g} 0.1")
     drone = world.find("body")
     qpos = np.asarray(state.data.qpos)
@@ -148,8 +148,7 @@ def write_world_mjcf(
     state: EnvState,
     scene_path: str | os.PathLike,
     out_path: str | os.PathLike,
-    arena_size_m: float = 40.0,
     path: dict | None = None,
 ) -> Path:
     """Writes ``world_mjcf`` to ``out_path`` atomically and returns the path."""
-    return write_atomic(out_path, world_mjcf(state, scene_path, arena_size_m, path))
+    return write_atomic(out_path, world_mjcf(state, scene_path, path))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from sourceseek_jax.conditions import Conditions
 from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.forest import Forest, occluding_trunks
 
@@ -23,8 +24,23 @@ def signal_strength(distance_m: jax.Array, gain: float = 0.1, offset: float = 0.
     return 1.0 / (gain * distance_m + offset)
 
 
+def signal_range(signal: jax.Array, config: EnvConfig) -> jax.Array:
+    """The distance the ideal sensor's reading implies: S = 1 / (a2 d + c) solved for d (>= 0)."""
+    return jnp.maximum((1.0 / jnp.maximum(signal, 1e-9) - config.signal_offset) / config.signal_gain, 0.0)
+
+
+def horizontal_range(distance: jax.Array, altitude: jax.Array, config: EnvConfig) -> jax.Array:
+    """The horizontal part of a drone-to-source ``distance`` at ``altitude`` (the source at ``source_height_m``)."""
+    return jnp.sqrt(jnp.maximum(distance**2 - (altitude - config.source_height_m) ** 2, 0.0))
+
+
 def heat_signal(
-    drone_pos: jax.Array, source_pos: jax.Array, forest: Forest, config: EnvConfig, key: jax.Array
+    drone_pos: jax.Array,
+    source_pos: jax.Array,
+    forest: Forest,
+    config: EnvConfig,
+    conditions: Conditions,
+    key: jax.Array,
 ) -> dict[str, jax.Array]:
     """What the heat sensor reads, as named terms.
 
@@ -32,7 +48,8 @@ def heat_signal(
       drone_pos: (3,) metres.
       source_pos: (3,) metres.
       forest: trunks that may attenuate the line of sight.
-      config: sensor settings (gain, offset, noise, attenuation).
+      config: sensor settings (gain, offset).
+      conditions: the world's noise std and attenuation per trunk.
       key: PRNG key for the multiplicative noise.
 
     Returns:
@@ -42,7 +59,7 @@ def heat_signal(
     distance = jnp.linalg.norm(drone_pos - source_pos)
     clean = signal_strength(distance, config.signal_gain, config.signal_offset)
     occluders = occluding_trunks(drone_pos, source_pos, forest)
-    signal = clean * jnp.power(config.los_attenuation, occluders.astype(jnp.float32))
-    noise = 1.0 + config.signal_noise_std * jax.random.normal(key, ())
+    signal = clean * jnp.power(conditions.los_attenuation, occluders.astype(jnp.float32))
+    noise = 1.0 + conditions.signal_noise_std * jax.random.normal(key, ())
     signal = signal * jnp.maximum(noise, 0.0)
     return {"distance_m": distance, "clean": clean, "occluders": occluders, "signal": signal}

@@ -1,7 +1,5 @@
 """agents.baselines: the classical searchers' own logic, and the gradient searcher on held-out worlds."""
 
-import math
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -9,20 +7,11 @@ import pytest
 
 from sourceseek_jax import observation
 from sourceseek_jax.actions import HORIZONTAL
-from sourceseek_jax.agents.baselines import (
-    _systematic_resample,
-    fit_source,
-    gradient_policy,
-    particle_filter_policy,
-    posterior_mean,
-    ranging_policy,
-    sensor_log_likelihood,
-    signal_range,
-)
+from sourceseek_jax import belief
+from sourceseek_jax.agents.baselines import fit_source, gradient_policy, particle_filter_policy, ranging_policy
 from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.env import SourceSeekEnv
 from sourceseek_jax.heldout import eval_keys, evaluate_policies
-from sourceseek_jax.sensing import signal_strength
 
 CFG = EnvConfig(num_trees=0)
 
@@ -82,51 +71,12 @@ def test_three_noise_free_readings_recover_the_source_exactly():
     assert not bool(ok)
 
 
-def test_signal_range_inverts_the_sensor_model():
-    d = jnp.array([0.0, 1.5, 12.0, 40.0])
-    np.testing.assert_allclose(signal_range(signal_strength(d, CFG.signal_gain, CFG.signal_offset), CFG), d, atol=1e-4)
-
-
 @pytest.mark.float_sensitive
 def test_ranging_finds_the_source_in_95_percent_of_test_forest_worlds_with_the_ideal_sensor():
     forest = EnvConfig()  # 40 trees; no noise and no attenuation by default
-    assert forest.signal_noise_std == 0.0 and forest.los_attenuation == 1.0
+    assert forest.signal_noise_std == (0.0, 0.0) and forest.los_attenuation == (1.0, 1.0)
     row = evaluate_policies(forest, {"ranging": ranging_policy(forest)}, 200, split="test")["ranging"]
     assert row["success_rate"] >= 0.95, row
-
-
-def _normal_log_pdf(x, std):
-    return -0.5 * (x / std) ** 2 - math.log(std * math.sqrt(2 * math.pi))
-
-
-def _normal_cdf(x):
-    return 0.5 * (1 + math.erf(x / math.sqrt(2)))
-
-
-def test_sensor_likelihood_hand_values():
-    # No attenuation: the log reading is the clean one plus Gaussian noise.
-    for residual in (0.0, 0.1, -0.25):
-        got = float(sensor_log_likelihood(jnp.log(2.0) + residual, jnp.log(2.0), 0.1, 1.0))
-        assert got == pytest.approx(_normal_log_pdf(residual, 0.1), abs=1e-4)
-    # Attenuation 0.6: with probability 0.3 trunks dimmed it by u ~ U[0, 3 |log 0.6|].
-    span = 3 * -math.log(0.6)
-    for residual in (-0.3, 0.3):
-        dimmed = (_normal_cdf((residual + span) / 0.1) - _normal_cdf(residual / 0.1)) / span
-        want = math.log(0.7 * math.exp(_normal_log_pdf(residual, 0.1)) + 0.3 * dimmed)
-        assert float(sensor_log_likelihood(jnp.float32(residual), jnp.float32(0.0), 0.1, 0.6)) == pytest.approx(
-            want, abs=1e-4
-        )
-    # A reading darker than predicted is explained by trunks (over five times as likely); a brighter one is not.
-    below, above = (float(sensor_log_likelihood(jnp.float32(r), jnp.float32(0.0), 0.1, 0.6)) for r in (-0.3, 0.3))
-    assert below > above + math.log(5)
-
-
-def test_systematic_resampling_keeps_the_weighted_particles():
-    key = jax.random.key(0)
-    np.testing.assert_array_equal(_systematic_resample(key, jnp.log(jnp.array([0.0, 0.0, 1.0, 0.0]))), [2, 2, 2, 2])
-    np.testing.assert_array_equal(_systematic_resample(key, jnp.zeros(5)), np.arange(5))  # equal weights: each once
-    counts = np.bincount(np.asarray(_systematic_resample(key, jnp.log(jnp.array([0.5, 0.25, 0.25, 0.0])))), minlength=4)
-    np.testing.assert_array_equal(counts, [2, 1, 1, 0])
 
 
 def test_the_particle_filter_posterior_collapses_onto_the_source_in_noise_free_worlds():
@@ -148,9 +98,10 @@ def test_the_particle_filter_posterior_collapses_onto_the_source_in_noise_free_w
         source = state.source_pos[:2] - state.start_pos[:2]  # the filter works from the start
 
         def spread(m):
-            return jnp.sqrt(jnp.exp(m.log_weights) @ jnp.sum((m.particles - posterior_mean(m)) ** 2, -1))
+            return jnp.linalg.norm(belief.spread(m.belief))
 
-        return end.metrics["success"], jnp.linalg.norm(posterior_mean(memory) - source), spread(first), spread(memory)
+        error = jnp.linalg.norm(belief.mean(memory.belief) - source)
+        return end.metrics["success"], error, spread(first), spread(memory)
 
     for key in eval_keys("test", 1, 6):
         success, error, first, last = (float(x) for x in fly(key))

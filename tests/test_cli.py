@@ -65,6 +65,9 @@ def _candidates(cls, field) -> st.SearchStrategy[str]:
         return st.one_of(junk, st.floats(allow_nan=True, allow_infinity=True).map(repr))
     if hint is bool:
         return st.one_of(junk, st.sampled_from(["maybe", "2", "yes please"]))
+    if hint == tuple[float, float]:  # a per-world range: one value, MIN,MAX, or something else
+        floats = st.floats(allow_nan=True, allow_infinity=True).map(repr)
+        return st.one_of(junk, st.lists(floats, max_size=3).map(",".join))
     if typing.get_origin(hint) is tuple:
         return st.one_of(junk, st.lists(st.integers(-5, 5), max_size=4).map(lambda v: ",".join(map(str, v))))
     return st.one_of(junk, st.text(max_size=12))
@@ -109,10 +112,10 @@ def test_every_field_refuses_some_value_and_says_what_is_allowed(cls, field):
     texts = ["abc", "nan", "-1", "0", "-1e9", "1e12", "inf", "", "0,0", "-3,4"]
     messages = [m for m in (_rejected([f"--{field.name.replace('_', '-')}={t}"]) for t in texts) if m]
     assert messages, f"{field.name}: no candidate value was refused"
-    if hint in (int, float) and field.name not in NO_RANGE:
+    if hint in (int, float, tuple[float, float]) and field.name not in NO_RANGE:
         ranged = [m for m in messages if "must be" in m]
         assert ranged, f"{field.name}: no message states the allowed range: {messages}"
-    if hint is float:
+    if hint in (float, tuple[float, float]):
         assert _rejected([f"--{field.name.replace('_', '-')}=nan"]), f"{field.name} accepts nan"
 
 

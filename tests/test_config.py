@@ -20,6 +20,29 @@ def test_bad_config_raises_naming_field(field, value):
         EnvConfig(**{field: value})
 
 
+@pytest.mark.parametrize(
+    "field,value",
+    [
+        ("signal_noise_std", (0.1, 0.05)),  # min > max
+        ("signal_noise_std", -0.01),
+        ("los_attenuation", 0.0),
+        ("los_attenuation", (0.6, 1.2)),
+        ("source_speed_mps", (1.0, 2.0, 3.0)),
+        ("source_speed_mps", "fast"),
+    ],
+)
+def test_a_bad_range_is_refused_naming_the_field(field, value):
+    with pytest.raises(ValueError, match=f"^{field} must be a value or a range MIN,MAX with MIN <= MAX"):
+        EnvConfig(**{field: value})
+
+
+def test_a_single_value_pins_a_range_and_a_pair_is_kept():
+    cfg = EnvConfig(signal_noise_std=0.1, los_attenuation=(0.6, 1), source_speed_mps=[0, 1.2])
+    assert cfg.signal_noise_std == (0.1, 0.1)
+    assert cfg.los_attenuation == (0.6, 1.0)
+    assert cfg.source_speed_mps == (0.0, 1.2)
+
+
 def test_a_time_step_so_small_that_the_period_overflows_is_refused():
     # Found by the hypothesis test of the CLI: 0.2 / 5e-324 is inf, and round(inf) raised OverflowError.
     with pytest.raises(ValueError, match="control_period_s"):

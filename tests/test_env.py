@@ -91,15 +91,15 @@ def test_clearance_hand_values():
     cfg = EnvConfig(arena_size_m=40.0, ceiling_m=8.0, drone_radius_m=0.25)
     trunk = make_forest([[3.0, 0.0]], 0.5, height=10.0)
     # 3 m to the centre, minus the trunk's and the drone's radius.
-    assert float(clearance(jnp.array([0.0, 0.0, 4.0]), trunk, cfg)) == pytest.approx(2.25)
+    assert float(clearance(jnp.array([0.0, 0.0, 4.0]), trunk, cfg, 40.0)) == pytest.approx(2.25)
     # The ground is nearer: 1 m up, less the drone's radius.
-    assert float(clearance(jnp.array([0.0, 0.0, 1.0]), trunk, cfg)) == pytest.approx(0.75)
+    assert float(clearance(jnp.array([0.0, 0.0, 1.0]), trunk, cfg, 40.0)) == pytest.approx(0.75)
     # A wall counts from the drone's centre (out_of_arena), the ceiling too.
-    assert float(clearance(jnp.array([-19.6, 0.0, 4.0]), trunk, cfg)) == pytest.approx(0.4, abs=1e-5)
-    assert float(clearance(jnp.array([0.0, 0.0, 7.9]), trunk, cfg)) == pytest.approx(0.1, abs=1e-5)
+    assert float(clearance(jnp.array([-19.6, 0.0, 4.0]), trunk, cfg, 40.0)) == pytest.approx(0.4, abs=1e-5)
+    assert float(clearance(jnp.array([0.0, 0.0, 7.9]), trunk, cfg, 40.0)) == pytest.approx(0.1, abs=1e-5)
     # Touching the trunk is negative; a trunk below the drone or an inactive one does not count.
-    assert float(clearance(jnp.array([2.5, 0.0, 4.0]), trunk, cfg)) == pytest.approx(-0.25)
+    assert float(clearance(jnp.array([2.5, 0.0, 4.0]), trunk, cfg, 40.0)) == pytest.approx(-0.25)
     low = make_forest([[3.0, 0.0]], 0.5, height=2.0)
-    assert float(clearance(jnp.array([2.5, 0.0, 4.0]), low, cfg)) == pytest.approx(3.75)
+    assert float(clearance(jnp.array([2.5, 0.0, 4.0]), low, cfg, 40.0)) == pytest.approx(3.75)
     gone = trunk.replace(active=jnp.zeros(1, bool))
-    assert float(clearance(jnp.array([2.5, 0.0, 4.0]), gone, cfg)) == pytest.approx(3.75)
+    assert float(clearance(jnp.array([2.5, 0.0, 4.0]), gone, cfg, 40.0)) == pytest.approx(3.75)

@@ -20,7 +20,7 @@ def _check_forest(cfg, forest, start, source):
     xy, r = np.asarray(forest.xy), np.asarray(forest.radius)
     assert forest.xy.shape == (cfg.num_trees, 2)
     assert bool(np.all(forest.active)), "every requested trunk fits"
-    half = cfg.arena_size_m / 2
+    half = cfg.largest_arena_m / 2
     assert np.all(np.abs(xy) + r[:, None] <= half + 1e-5)
     assert np.all((r >= cfg.tree_radius_min_m - 1e-6) & (r <= cfg.tree_radius_max_m + 1e-6))
     h = np.asarray(forest.height)
@@ -40,15 +40,28 @@ def test_forest_invariants(seed, num_trees):
     cfg = EnvConfig(num_trees=num_trees)
     k_pos, k_forest = jax.random.split(jax.random.key(seed))
     start, source = np.asarray(jax.random.uniform(k_pos, (2, 2), minval=-18, maxval=18))
-    forest = jax.jit(sample_forest, static_argnums=1)(k_forest, cfg, start, source)
+    forest = jax.jit(sample_forest, static_argnums=1)(k_forest, cfg, start, source, 40.0)
     _check_forest(cfg, forest, start, source)
 
 
 def test_different_keys_give_different_forests():
     cfg = EnvConfig()
-    a = sample_forest(jax.random.key(0), cfg, jnp.zeros(2), jnp.array([12.0, 0.0]))
-    b = sample_forest(jax.random.key(1), cfg, jnp.zeros(2), jnp.array([12.0, 0.0]))
+    a = sample_forest(jax.random.key(0), cfg, jnp.zeros(2), jnp.array([12.0, 0.0]), 40.0)
+    b = sample_forest(jax.random.key(1), cfg, jnp.zeros(2), jnp.array([12.0, 0.0]), 40.0)
     assert not np.allclose(a.xy, b.xy)
+
+
+def test_a_smaller_arena_keeps_the_trunks_inside_it_at_the_same_density():
+    cfg = EnvConfig(arena_size_m=(30.0, 100.0), num_trees=120)
+    sample = jax.jit(jax.vmap(sample_forest, (0, None, None, None, None)), static_argnums=1)
+    keys = jax.random.split(jax.random.key(2), 64)
+    for side in (30.0, 50.0, 100.0):
+        forest = sample(keys, cfg, jnp.zeros(2), jnp.array([8.0, 0.0]), side)
+        xy, active = np.asarray(forest.xy), np.asarray(forest.active)
+        assert np.all(np.abs(xy[active]) < side / 2)
+        # 120 trunks per 100 m x 100 m, less the two keep-out discs: about 0.012 per square metre.
+        density = active.sum(axis=1).mean() / side**2
+        assert 0.009 < density < 0.013, (side, density)
 
 
 def test_trunk_collision_hand_cases():

@@ -9,7 +9,7 @@ from sourceseek_jax.agents.baselines import baseline_policies
 from sourceseek_jax.agents.policy import what_it_sees
 from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.env import SourceSeekEnv
-from sourceseek_jax.heldout import SPLITS, eval_keys, rollout, summarize, wilson_interval
+from sourceseek_jax.heldout import SPLITS, by_condition, eval_keys, rollout, summarize, wilson_interval
 
 
 @pytest.mark.float_sensitive
@@ -30,6 +30,19 @@ def test_summary_of_hand_made_outcomes():
     assert row["collisions_by_cause"] == {"hit_trunk": 1, "hit_ground": 0, "out_of_arena": 0}
     lo, hi = row["success_rate_ci95"]
     assert lo < 0.5 < hi
+
+
+def test_by_condition_bins_only_the_fields_the_worlds_drew_differently():
+    result = {
+        "outcome": np.array([0, 0, 1, 2, 0, 1]),
+        "conditions/signal_noise_std": np.array([0.0, 0.01, 0.05, 0.06, 0.14, 0.15]),
+        "conditions/los_attenuation": np.ones(6),  # pinned: no bins
+    }
+    bins = by_condition(result)
+    assert list(bins) == ["signal_noise_std"]
+    got = [(b["episodes"], b["success_rate"], b["collision_rate"]) for b in bins["signal_noise_std"]]
+    assert got == [(2, 1.0, 0.0), (2, 0.0, 0.5), (2, 0.5, 0.5)]
+    assert bins["signal_noise_std"][0]["low"] == 0.0 and bins["signal_noise_std"][-1]["high"] == pytest.approx(0.15)
 
 
 def test_wilson_interval_hand_values():

@@ -40,42 +40,47 @@ def test_network_inputs_split_ring_and_flat():
 
 
 def test_adding_a_term_is_one_entry(monkeypatch):
-    """A GPS position term, added only to ``TERMS``: the env observes it, the network reads it,
-    the layout and the table show it."""
+    """A term of the drone's horizontal distance from the arena's centre, added only to ``TERMS``:
+    the env observes it, the network reads it, the layout and the table show it."""
     before_size = observation.size(CFG)
     config = Config(env=CFG, train=TrainConfig(hidden=(8,), conv_features=(2, 2, 2)))
     params = make_network(config).init(jax.random.key(0), jnp.zeros((1, before_size)))
     first_dense = params["params"]["Dense_0"]["kernel"].shape[0]
 
-    position = observation.Term(
-        "position", lambda cfg: 2, lambda r, cfg: r.pos[:2], "horizontal position, m", "2",
-        encode=lambda parts, cfg: parts["position"] / cfg.arena_size_m,
+    centre = observation.Term(
+        "from_centre", lambda cfg: 1, lambda r, cfg: jnp.linalg.norm(r.pos[:2])[None], "distance from the centre, m",
+        "1", encode=lambda parts, cfg: parts["from_centre"] / cfg.ceiling_m,
     )  # fmt: skip
-    monkeypatch.setattr(observation, "TERMS", observation.TERMS + (position,))
+    monkeypatch.setattr(observation, "TERMS", observation.TERMS + (centre,))
 
-    assert observation.size(CFG) == before_size + 2
+    assert observation.size(CFG) == before_size + 1
     env = SourceSeekEnv(CFG)
-    assert env.observation_size == before_size + 2
+    assert env.observation_size == before_size + 1
     pos = jnp.array([3.0, -4.0, 2.0])
     no_trunks = make_forest([[100.0, 100.0]], 0.2)
-    obs = jax.jit(env._observe)(pos, jnp.zeros(3), jnp.float32(0.5), jnp.full(3, 0.5), jnp.full(3, -1), no_trunks)
-    np.testing.assert_allclose(obs[observation.layout(CFG)["position"]], [3.0, -4.0])
+    observe = jax.jit(env._observe)
+    obs = observe(pos, jnp.zeros(3), jnp.float32(0.5), jnp.full(3, 0.5), jnp.full(3, -1), no_trunks, None, 40.0)
+    np.testing.assert_allclose(obs[observation.layout(CFG)["from_centre"]], [5.0])
     grown = make_network(config).init(jax.random.key(0), obs[None])
-    assert grown["params"]["Dense_0"]["kernel"].shape[0] == first_dense + 2
-    assert "| `position` | 2 | horizontal position, m |" in observation.markdown_table()
+    assert grown["params"]["Dense_0"]["kernel"].shape[0] == first_dense + 1
+    assert "| `from_centre` | 1 | distance from the centre, m |" in observation.markdown_table()
 
 
 def test_every_term_has_its_documented_size():
     cfg = dataclasses.replace(CFG, depth_elevations=2)
     sizes = {t.name: t.size(cfg) for t in observation.TERMS}
     assert sizes["depth"] == 16 and sizes["action_history"] == 21
+    assert sizes["position"] == 0 and sizes["belief"] == 0  # off unless asked for
+    on = dataclasses.replace(cfg, observe_position=True, belief_particles=16)
+    assert observation.size(on) == observation.size(cfg) + 3 + 4
 
 
 @pytest.mark.parametrize("term", observation.TERMS, ids=lambda t: t.name)
 def test_each_term_reaches_the_network(term):
-    """Changing any one term's slice changes the network's input."""
-    obs = jnp.full((observation.size(CFG),), 0.5)
-    bumped = obs.at[observation.layout(CFG)[term.name]].set(0.25)
-    a = observation.network_inputs(CFG, obs)
-    b = observation.network_inputs(CFG, bumped)
+    """Changing any one term's slice changes the network's input (every term on)."""
+    cfg = dataclasses.replace(CFG, observe_position=True, belief_particles=16)
+    obs = jnp.full((observation.size(cfg),), 0.5)
+    bumped = obs.at[observation.layout(cfg)[term.name]].set(0.25)
+    a = observation.network_inputs(cfg, obs)
+    b = observation.network_inputs(cfg, bumped)
     assert any(not np.allclose(x, y) for x, y in zip(a, b, strict=True))

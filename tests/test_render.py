@@ -56,7 +56,7 @@ def test_the_drone_is_in_the_chase_picture(env, reset):
     from sourceseek_jax.scene import world_mjcf
 
     state = jax.device_get(reset(jax.random.key(4)))
-    view = frames.ChaseView(world_mjcf(state, env.config.scene_path, env.config.arena_size_m))
+    view = frames.ChaseView(world_mjcf(state, env.config.scene_path))
     qpos = np.asarray(state.data.qpos)
     seen = view.frame(qpos[:3], qpos[3:7], np.asarray(state.source_pos), heading_deg=30.0)
     drone = view.model.body("drone").id

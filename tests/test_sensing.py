@@ -8,7 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sourceseek_jax.config import EnvConfig
-from sourceseek_jax.sensing import heat_signal, signal_strength
+from sourceseek_jax.conditions import draw
+from sourceseek_jax.sensing import heat_signal, signal_range, signal_strength
 
 from .conftest import JIT_VARIANTS, make_forest
 
@@ -55,12 +56,12 @@ def test_heat_signal_terms_and_attenuation():
     source = jnp.array([19.0, 0.0, 1.0])
     blocking = make_forest([[5.0, 0.0], [5.0, 3.0]], 0.5)
     key = jax.random.key(0)
-    clear = heat_signal(drone, source, blocking, CFG, key)
+    clear = heat_signal(drone, source, blocking, CFG, draw(key, CFG), key)
     np.testing.assert_allclose(clear["distance_m"], 19.0, rtol=1e-6)
     np.testing.assert_allclose(clear["signal"], 0.5, rtol=1e-6)  # attenuation is off by default
     assert int(clear["occluders"]) == 1
     cfg = EnvConfig(los_attenuation=0.5)
-    shaded = heat_signal(drone, source, blocking, cfg, key)
+    shaded = heat_signal(drone, source, blocking, cfg, draw(key, cfg), key)
     np.testing.assert_allclose(shaded["signal"], 0.25, rtol=1e-6)
     np.testing.assert_allclose(shaded["clean"], 0.5, rtol=1e-6)
 
@@ -69,16 +70,22 @@ def test_heat_signal_noise_is_multiplicative_and_keyed():
     cfg = EnvConfig(signal_noise_std=0.1)
     drone, source = jnp.zeros(3), jnp.array([19.0, 0.0, 0.0])
     forest = make_forest(np.zeros((0, 2)), 0.3)
+    dealt = draw(jax.random.key(0), cfg)
     reads = jnp.stack(
-        [heat_signal(drone, source, forest, cfg, k)["signal"] for k in jax.random.split(jax.random.key(1), 400)]
+        [heat_signal(drone, source, forest, cfg, dealt, k)["signal"] for k in jax.random.split(jax.random.key(1), 400)]
     )
     assert abs(float(reads.mean()) - 0.5) < 0.01
     assert abs(float(reads.std()) - 0.05) < 0.01
-    again = heat_signal(drone, source, forest, cfg, jax.random.key(3))["signal"]
-    assert float(again) == float(heat_signal(drone, source, forest, cfg, jax.random.key(3))["signal"])
+    again = heat_signal(drone, source, forest, cfg, dealt, jax.random.key(3))["signal"]
+    assert float(again) == float(heat_signal(drone, source, forest, cfg, dealt, jax.random.key(3))["signal"])
 
 
 @pytest.mark.parametrize("field,value", [("signal_gain", 0.0), ("los_attenuation", 1.5), ("goal_radius_m", 25.0)])
 def test_sensor_and_reward_config_validated(field, value):
     with pytest.raises(ValueError, match=field):
         EnvConfig(**{field: value})
+
+
+def test_signal_range_inverts_the_sensor_model():
+    d = jnp.array([0.0, 1.5, 12.0, 40.0])
+    np.testing.assert_allclose(signal_range(signal_strength(d, CFG.signal_gain, CFG.signal_offset), CFG), d, atol=1e-4)

@@ -6,17 +6,16 @@ and reads the source position from the world's state.
 
 from __future__ import annotations
 
-import math
-
 import jax
 import jax.numpy as jnp
 from flax import struct
 
+from sourceseek_jax import belief as belief_lib
 from sourceseek_jax import observation
 from sourceseek_jax.actions import DIRECTIONS, HORIZONTAL, HORIZONTAL_HALF_TURNS, NUM_ACTIONS
 from sourceseek_jax.agents.policy import FunctionPolicy, memoryless
-from sourceseek_jax.config import EnvConfig
-from sourceseek_jax.sensing import signal_strength
+from sourceseek_jax.config import EnvConfig, spawn_margin
+from sourceseek_jax.sensing import horizontal_range, signal_range
 
 #: A heading whose corridor is free for less than this is blocked, m.
 _CLEARANCE_M = 1.5
@@ -165,20 +164,27 @@ def _toward(offset: jax.Array, free: jax.Array) -> jax.Array:
     return jnp.argmax(jnp.where(free, progress, progress - 1e6))
 
 
-def _dead_reckoned(pos: jax.Array, velocity: jax.Array, obs: jax.Array, config: EnvConfig):
-    """The horizontal position from the start (2,), integrated from the observed velocity, and that velocity (2,).
+def _located(pos: jax.Array, velocity: jax.Array, obs: jax.Array, config: EnvConfig):
+    """The drone's horizontal position (2,) and velocity (2,), as far as the observation tells.
 
-    The observation holds no position: a searcher knows where it is only by
-    integrating the velocity it observes (the trapezoid over the last step,
-    from the ``velocity`` it kept from the previous observation).
+    With ``observe_position`` the observation holds it.  Without, a searcher
+    knows where it is only by integrating the velocity it observes from the
+    start (the trapezoid over the last step, from the ``velocity`` it kept
+    from the previous observation).
     """
-    now = obs[observation.layout(config)["velocity"]][:2]
+    lay = observation.layout(config)
+    now = obs[lay["velocity"]][:2]
+    if config.observe_position:
+        return obs[lay["position"]][:2], now
     return pos + 0.5 * (velocity + now) * config.control_period_s, now
 
 
-def _horizontal_range(distance: jax.Array, altitude: jax.Array, config: EnvConfig) -> jax.Array:
-    """The horizontal part of a drone-to-source ``distance`` at ``altitude`` (the source at ``source_height_m``)."""
-    return jnp.sqrt(jnp.maximum(distance**2 - (altitude - config.source_height_m) ** 2, 0.0))
+def _search_bound(obs: jax.Array, config: EnvConfig) -> jax.Array | None:
+    """Where the source may stand, ``[-bound, bound]^2`` in the observed position's frame; None without one."""
+    if not config.observe_position:
+        return None
+    half = obs[observation.layout(config)["position"]][2]
+    return half - spawn_margin(2 * half)
 
 
 def _exploring(heading: jax.Array, count: jax.Array, explore_steps: int, free: jax.Array) -> jax.Array:
@@ -186,11 +192,6 @@ def _exploring(heading: jax.Array, count: jax.Array, explore_steps: int, free: j
     ``explore_steps`` steps, then the perpendicular one (the first free one if it is blocked)."""
     slot = (heading + (count > explore_steps)) % 4
     return jnp.where(free[slot], slot, jnp.argmax(free))
-
-
-def signal_range(signal: jax.Array, config: EnvConfig) -> jax.Array:
-    """The distance the ideal sensor's reading implies: S = 1 / (a2 d + c) solved for d (>= 0)."""
-    return jnp.maximum((1.0 / jnp.maximum(signal, 1e-9) - config.signal_offset) / config.signal_gain, 0.0)
 
 
 def fit_source(positions: jax.Array, ranges: jax.Array, weights: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -238,8 +239,8 @@ class RangingMemory:
 def ranging_policy(config: EnvConfig, memory_size: int = 128, explore_steps: int = 3) -> FunctionPolicy:
     """Inverts the sensor model to distances and fits the source's position by least squares.
 
-    It knows its horizontal position only by integrating its observed
-    velocity from the start (the observation holds no position), turns each
+    It knows its horizontal position by integrating its observed velocity
+    from the start, or from the observation where it holds one (``_located``), turns each
     reading into the horizontal distance the ideal sensor implies (its
     altitude is observed; the source's height is the task's
     ``source_height_m``), and refits the source over its last
@@ -266,17 +267,18 @@ def ranging_policy(config: EnvConfig, memory_size: int = 128, explore_steps: int
         )
 
     def act(memory: RangingMemory, obs, key):
-        pos, velocity = _dead_reckoned(memory.pos, memory.velocity, obs, config)
+        pos, velocity = _located(memory.pos, memory.velocity, obs, config)
         altitude = obs[lay["altitude"]][0]
         d = signal_range(obs[lay["signal"]][0], config)
-        horizontal_range = _horizontal_range(d, altitude, config)
         slot = memory.count % memory_size
         positions = memory.positions.at[slot].set(pos)
-        ranges = memory.ranges.at[slot].set(horizontal_range)
+        ranges = memory.ranges.at[slot].set(horizontal_range(d, altitude, config))
         count = memory.count + 1
         weights = (jnp.arange(memory_size) < count).astype(jnp.float32)
         estimate, determined = fit_source(positions, ranges, weights)
         estimate = jnp.where(determined, estimate, memory.estimate)
+        if (bound := _search_bound(obs, config)) is not None:  # the source stands in the search area
+            estimate = jnp.clip(estimate, -bound, bound)
         fitted = memory.fitted | determined
         free = horizontal_clearance(obs, config) >= _CLEARANCE_M
         toward = _toward(estimate - pos, free)
@@ -288,154 +290,53 @@ def ranging_policy(config: EnvConfig, memory_size: int = 128, explore_steps: int
     return FunctionPolicy(init=init, act=act)
 
 
-#: Least std of the log-signal residual the particle filter assumes: it also
-#: absorbs the dead-reckoning and altitude errors, and keeps the weights of an
-#: ideal sensor from collapsing onto a single particle.
-_PF_NOISE_FLOOR = 0.03
-#: With attenuation < 1: the share of readings the filter assumes trunks dimmed,
-#: and the most trunks it assumes on one line of sight.
-_PF_OCCLUDED_SHARE = 0.3
-_PF_MOST_OCCLUDERS = 3
-#: Most std of the jitter after resampling, m: below the particles' spacing on the
-#: first reading's ring (2 pi 30 m / 512), so a wide belief does not diffuse.
-_PF_MOST_JITTER_M = 0.2
-
-
-def sensor_log_likelihood(log_signal: jax.Array, predicted: jax.Array, noise_std, attenuation) -> jax.Array:
-    """log p(reading | source), in log-signal space, as the particle filter models the sensor.
-
-    The reading is the clean signal times ``attenuation ** k`` (k trunks on
-    the line of sight) times ``1 + noise`` (std ``noise_std``), so its log is
-    ``predicted + k log(attenuation) + noise``.  The filter does not know k:
-    with ``attenuation`` < 1 a reading is, with probability 0.3, dimmed by a
-    uniform amount in ``[0, 3 |log(attenuation)|]``; otherwise only noisy.
-
-    Args:
-      log_signal: () the log of the reading.
-      predicted: (...) the log of the clean signal for each hypothesis of the source.
-      noise_std: std of the log residual (a float or a () array).
-      attenuation: the signal factor per trunk; 1 means trunks do not dim it.
-
-    Returns:
-      (...) log-likelihoods, normalized over the reading.
-    """
-    residual = log_signal - predicted
-    noisy = jax.scipy.stats.norm.logpdf(residual, scale=noise_std)
-    if attenuation >= 1.0:
-        return noisy
-    # A dimmed reading: residual = -u + noise, u uniform on [0, span].
-    span = _PF_MOST_OCCLUDERS * -math.log(attenuation)
-    cdf = jax.scipy.stats.norm.cdf
-    dimmed = jnp.log(jnp.maximum(cdf((residual + span) / noise_std) - cdf(residual / noise_std), 1e-30) / span)
-    return jnp.logaddexp(jnp.log1p(-_PF_OCCLUDED_SHARE) + noisy, jnp.log(_PF_OCCLUDED_SHARE) + dimmed)
-
-
-def _systematic_resample(key: jax.Array, log_weights: jax.Array) -> jax.Array:
-    """Indices of N particles drawn in proportion to their weights, with one uniform offset (low variance)."""
-    n = log_weights.shape[0]
-    cumulative = jnp.cumsum(jax.nn.softmax(log_weights))
-    points = (jax.random.uniform(key, ()) + jnp.arange(n)) / n
-    return jnp.minimum(jnp.searchsorted(cumulative, points), n - 1)
-
-
 @struct.dataclass
 class ParticleMemory:
     """What the particle-filter searcher keeps: where it is and its belief of where the source is."""
 
-    pos: jax.Array  # (2,) horizontal position from the start (dead reckoning), m
+    pos: jax.Array  # (2,) horizontal position (dead reckoned from the start, or the observed one), m
     velocity: jax.Array  # (2,) horizontal velocity the last observation gave, m/s
-    particles: jax.Array  # (N, 2) hypotheses of the source's horizontal position from the start, m
-    log_weights: jax.Array  # (N,) normalized: logsumexp is 0
-    count: jax.Array  # () int32 readings so far
+    belief: belief_lib.Belief  # over the source's horizontal position, in the frame of ``pos``
     heading: jax.Array  # () int32 first heading of the exploration (slot in HORIZONTAL)
-
-
-def posterior_mean(memory: ParticleMemory) -> jax.Array:
-    """The particle filter's estimate of the source's horizontal position from the start, m."""
-    return jnp.exp(memory.log_weights) @ memory.particles
 
 
 def particle_filter_policy(config: EnvConfig, num_particles: int = 512, explore_steps: int = 3) -> FunctionPolicy:
     """A bootstrap particle filter over the source's horizontal position; flies to the posterior mean.
 
-    The first reading seeds the particles: a ring around the drone, at the
-    ranges the sensor model allows for that reading (noise and dimming drawn
-    from the model).  Every later step it moves the particles as the source
-    may have walked (``source_speed_mps``), weights them with
-    ``sensor_log_likelihood`` (the task's noise std and attenuation, with a
-    floor of 0.03 on the noise), and when the effective sample size falls
-    below half resamples them (systematic) and jitters them by the kernel
-    bandwidth of a regularized filter (the posterior's spread times N^-1/6),
-    so an exact sensor cannot collapse them onto one point.  Its own position
-    comes from dead reckoning, as the ranging searcher's.  It explores along
-    one heading and then the perpendicular one for ``explore_steps`` steps
-    each, and then flies the free horizontal action that closes most of the
-    gap to the posterior mean, with the oracle's avoidance.  The particle
-    count is fixed, so it compiles once.
+    Each step updates its belief with the reading (``belief.update``: the
+    first reading seeds a ring of particles, later ones move them as the
+    source may walk, weight them by the sensor model of the task's worst
+    conditions and resample them when their effective size falls below
+    half).  Its own position comes from dead reckoning, as the ranging
+    searcher's, or from the observation where it holds one.  It explores
+    along one heading and then the perpendicular one for ``explore_steps``
+    steps each, and then flies the free horizontal action that closes most
+    of the gap to the posterior mean, with the oracle's avoidance.  The
+    particle count is fixed, so it compiles once.
     """
     lay = observation.layout(config)
     horizontal = jnp.asarray(HORIZONTAL)
-    noise_std = math.hypot(config.signal_noise_std, _PF_NOISE_FLOOR)
-    attenuation = config.los_attenuation
-    walk_std = config.source_speed_mps * config.control_period_s
-    bandwidth = num_particles ** (-1 / 6)
-
-    def predicted_log_signal(particles, pos, altitude):
-        d = jnp.sqrt(jnp.sum((particles - pos) ** 2, axis=-1) + (altitude - config.source_height_m) ** 2)
-        return jnp.log(signal_strength(d, config.signal_gain, config.signal_offset))
-
-    def seeded(key, log_signal, pos, altitude):
-        k_noise, k_dim, k_which, k_angle = jax.random.split(key, 4)
-        clean = log_signal - noise_std * jax.random.normal(k_noise, (num_particles,))
-        if attenuation < 1.0:
-            span = _PF_MOST_OCCLUDERS * -math.log(attenuation)
-            dimmed = jax.random.bernoulli(k_which, _PF_OCCLUDED_SHARE, (num_particles,))
-            clean = clean + dimmed * span * jax.random.uniform(k_dim, (num_particles,))
-        d = signal_range(jnp.exp(clean), config)
-        radius = _horizontal_range(d, altitude, config)
-        angle = jax.random.uniform(k_angle, (num_particles,), maxval=2 * jnp.pi)
-        return pos + radius[:, None] * jnp.stack([jnp.cos(angle), jnp.sin(angle)], axis=-1)
+    model = belief_lib.SensorModel.of(config)
 
     def init(key):
         return ParticleMemory(
             pos=jnp.zeros(2),
             velocity=jnp.zeros(2),
-            particles=jnp.zeros((num_particles, 2)),
-            log_weights=jnp.full(num_particles, -jnp.log(num_particles)),
-            count=jnp.zeros((), jnp.int32),
+            belief=belief_lib.empty(num_particles),
             heading=jax.random.randint(key, (), 0, 4),
         )
 
     def act(memory: ParticleMemory, obs, key):
-        k_seed, k_walk, k_resample, k_jitter = jax.random.split(key, 4)
-        pos, velocity = _dead_reckoned(memory.pos, memory.velocity, obs, config)
+        pos, velocity = _located(memory.pos, memory.velocity, obs, config)
         altitude = obs[lay["altitude"]][0]
-        log_signal = jnp.log(jnp.maximum(obs[lay["signal"]][0], 1e-9))
-        first = memory.count == 0
-
-        particles = memory.particles
-        if walk_std > 0:
-            particles = particles + walk_std * jax.random.normal(k_walk, particles.shape)
-        log_weights = memory.log_weights + sensor_log_likelihood(
-            log_signal, predicted_log_signal(particles, pos, altitude), noise_std, attenuation
-        )
-        log_weights = log_weights - jax.nn.logsumexp(log_weights)
-        weights = jnp.exp(log_weights)
-        mean = weights @ particles
-        spread = jnp.sqrt(weights @ (particles - mean) ** 2)  # (2,)
-        resample = 1.0 / jnp.sum(weights**2) < num_particles / 2
-        drawn = particles[_systematic_resample(k_resample, log_weights)]
-        jitter = jnp.clip(bandwidth * spread, 0.02, _PF_MOST_JITTER_M) * jax.random.normal(k_jitter, particles.shape)
-        particles = jnp.where(resample, drawn + jitter, particles)
-        log_weights = jnp.where(resample, -jnp.log(num_particles), log_weights)
-
-        particles = jnp.where(first, seeded(k_seed, log_signal, pos, altitude), particles)
-        log_weights = jnp.where(first, -jnp.log(num_particles), log_weights)
-        new = ParticleMemory(pos, velocity, particles, log_weights, memory.count + 1, memory.heading)
+        bound = _search_bound(obs, config)
+        belief = belief_lib.update(memory.belief, key, pos, altitude, obs[lay["signal"]][0], model, bound)
+        new = ParticleMemory(pos, velocity, belief, memory.heading)
 
         free = horizontal_clearance(obs, config) >= _CLEARANCE_M
-        explore = _exploring(memory.heading, new.count, explore_steps, free)
-        slot = jnp.where(new.count > 2 * explore_steps, _toward(posterior_mean(new) - pos, free), explore)
+        explore = _exploring(memory.heading, belief.count, explore_steps, free)
+        toward = _toward(belief_lib.mean(belief) - pos, free)
+        slot = jnp.where(belief.count > 2 * explore_steps, toward, explore)
         return horizontal[slot].astype(jnp.int32), new
 
     return FunctionPolicy(init=init, act=act)

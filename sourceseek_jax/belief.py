@@ -1,0 +1,218 @@
+"""A particle filter over where the source is: the drone's belief from its own readings.
+
+One home for the Bayesian estimate that both the ``particle_filter`` searcher
+(``agents.baselines``) and the env's optional ``belief`` observation term use.
+The filter sees only what the drone knows: where each reading was taken, what
+it read, and (with a position) the search area.  It assumes the worst noise
+and dimming of the task's ranges, never the world's own draw; each particle
+is a hypothesis of where the person is, which way they walk and how fast
+(drawn from the task's speed range), and walks as a person of the task does.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from sourceseek_jax.config import EnvConfig
+from sourceseek_jax.sensing import horizontal_range, signal_range, signal_strength
+
+#: Least std of the log-signal residual the filter assumes: it also absorbs
+#: position and altitude errors, and keeps the weights of an ideal sensor from
+#: collapsing onto a single particle.
+NOISE_FLOOR = 0.03
+#: With attenuation < 1: the share of readings the filter assumes trunks dimmed,
+#: and the most trunks it assumes on one line of sight.
+OCCLUDED_SHARE = 0.3
+MOST_OCCLUDERS = 3
+#: Most std of the jitter after resampling, m: below the particles' spacing on the
+#: first reading's ring (2 pi 30 m / 512), so a wide belief does not diffuse.
+MOST_JITTER_M = 0.2
+
+
+def sensor_log_likelihood(log_signal: jax.Array, predicted: jax.Array, noise_std, attenuation: float) -> jax.Array:
+    """log p(reading | source), in log-signal space, as the filter models the sensor.
+
+    The reading is the clean signal times ``attenuation ** k`` (k trunks on
+    the line of sight) times ``1 + noise`` (std ``noise_std``), so its log is
+    ``predicted + k log(attenuation) + noise``.  The filter does not know k:
+    with ``attenuation`` < 1 a reading is, with probability 0.3, dimmed by a
+    uniform amount in ``[0, 3 |log(attenuation)|]``; otherwise only noisy.
+
+    Args:
+      log_signal: () the log of the reading.
+      predicted: (...) the log of the clean signal for each hypothesis of the source.
+      noise_std: std of the log residual (a float or a () array).
+      attenuation: the signal factor per trunk; 1 means trunks do not dim it.
+
+    Returns:
+      (...) log-likelihoods, normalized over the reading.
+    """
+    residual = log_signal - predicted
+    noisy = jax.scipy.stats.norm.logpdf(residual, scale=noise_std)
+    if attenuation >= 1.0:
+        return noisy
+    # A dimmed reading: residual = -u + noise, u uniform on [0, span].
+    span = MOST_OCCLUDERS * -math.log(attenuation)
+    cdf = jax.scipy.stats.norm.cdf
+    dimmed = jnp.log(jnp.maximum(cdf((residual + span) / noise_std) - cdf(residual / noise_std), 1e-30) / span)
+    return jnp.logaddexp(jnp.log1p(-OCCLUDED_SHARE) + noisy, jnp.log(OCCLUDED_SHARE) + dimmed)
+
+
+def systematic_resample(key: jax.Array, log_weights: jax.Array) -> jax.Array:
+    """Indices of N particles drawn in proportion to their weights, with one uniform offset (low variance)."""
+    n = log_weights.shape[0]
+    cumulative = jnp.cumsum(jax.nn.softmax(log_weights))
+    points = (jax.random.uniform(key, ()) + jnp.arange(n)) / n
+    return jnp.minimum(jnp.searchsorted(cumulative, points), n - 1)
+
+
+@dataclasses.dataclass(frozen=True)
+class SensorModel:
+    """What the filter assumes of the sensor and the source (Python floats, fixed at trace time)."""
+
+    noise_std: float  # std of the log residual, with NOISE_FLOOR
+    attenuation: float  # signal factor per trunk
+    step_m: tuple[float, float]  # the source's least and most walk per control step, m
+    config: EnvConfig  # gain, offset, the source's height and its turning
+
+    @classmethod
+    def of(cls, config: EnvConfig) -> SensorModel:
+        """The worst case of the task's noise and dimming; the walk's whole speed range, one speed per particle."""
+        lo, hi = config.source_speed_mps
+        return cls(
+            noise_std=math.hypot(config.signal_noise_std[1], NOISE_FLOOR),
+            attenuation=config.los_attenuation[0],
+            step_m=(lo * config.control_period_s, hi * config.control_period_s),
+            config=config,
+        )
+
+
+@struct.dataclass
+class Belief:
+    """Particles over the source's horizontal position, in the frame the drone's positions are given in."""
+
+    particles: jax.Array  # (N, 2) m
+    log_weights: jax.Array  # (N,) normalized: logsumexp is 0
+    count: jax.Array  # () int32 readings so far
+    heading: jax.Array  # (N,) each hypothesis's walking heading, radians
+    step: jax.Array  # (N,) each hypothesis's walk per control step, m
+
+
+def empty(num_particles: int) -> Belief:
+    """A belief before the first reading (``update`` seeds it from that reading)."""
+    return Belief(
+        particles=jnp.zeros((num_particles, 2)),
+        log_weights=jnp.full(num_particles, -jnp.log(num_particles)),
+        count=jnp.zeros((), jnp.int32),
+        heading=jnp.zeros(num_particles),
+        step=jnp.zeros(num_particles),
+    )
+
+
+def mean(belief: Belief) -> jax.Array:
+    """The posterior mean of the source's horizontal position (2,), m."""
+    return jnp.exp(belief.log_weights) @ belief.particles
+
+
+def spread(belief: Belief) -> jax.Array:
+    """The posterior's std along x and y (2,), m."""
+    weights = jnp.exp(belief.log_weights)
+    return jnp.sqrt(weights @ (belief.particles - weights @ belief.particles) ** 2)
+
+
+def update(
+    belief: Belief,
+    key: jax.Array,
+    pos: jax.Array,
+    altitude: jax.Array,
+    signal: jax.Array,
+    model: SensorModel,
+    bound: jax.Array | None = None,
+) -> Belief:
+    """The belief after one reading ``signal`` taken at horizontal ``pos`` (2,) and ``altitude``.
+
+    The first reading seeds the particles: a ring around ``pos`` at the
+    ranges the sensor model allows for that reading (noise and dimming drawn
+    from the model), each with a heading and a speed from the task's range.
+    Every later one walks each particle one control step along its heading
+    (which turns by ``source_turn_std_rad``, as the task's person does), weights them with ``sensor_log_likelihood`` and, when the
+    effective sample size falls below half, resamples them (systematic) and
+    jitters them by the kernel bandwidth of a regularized filter (the
+    posterior's spread times N^-1/6, capped at 0.2 m), so an exact sensor
+    cannot collapse them onto one point.
+
+    With ``bound``, the filter knows the search area: the source stands in
+    ``[-bound, bound]^2`` of ``pos``'s frame, a walking one turning back at
+    its edge as the task's does, and a hypothesis outside it is ruled out.
+    """
+    cfg = model.config
+    n = belief.particles.shape[0]
+    bandwidth = n ** (-1 / 6)
+    k_seed, k_walk, k_resample, k_jitter = jax.random.split(key, 4)
+    log_signal = jnp.log(jnp.maximum(signal, 1e-9))
+    first = belief.count == 0
+
+    particles, heading, step = belief.particles, belief.heading, belief.step
+    if bound is not None:
+        ruled_out = jnp.any(jnp.abs(particles) > bound + 1e-3, axis=-1)
+    walks = model.step_m[1] > 0
+    if walks:
+        # Each hypothesis walks as the source does: turning a little each step, at its own speed.
+        heading = heading + cfg.source_turn_std_rad * jax.random.normal(k_walk, heading.shape)
+        particles = particles + step[:, None] * jnp.stack([jnp.cos(heading), jnp.sin(heading)], axis=-1)
+        if bound is not None:
+            outside = jnp.any(jnp.abs(particles) > bound, axis=-1)
+            heading = jnp.where(outside, heading + jnp.pi, heading)
+            particles = jnp.clip(particles, -bound, bound)
+    d = jnp.sqrt(jnp.sum((particles - pos) ** 2, axis=-1) + (altitude - cfg.source_height_m) ** 2)
+    predicted = jnp.log(signal_strength(d, cfg.signal_gain, cfg.signal_offset))
+    log_weights = belief.log_weights + sensor_log_likelihood(log_signal, predicted, model.noise_std, model.attenuation)
+    if bound is not None:
+        log_weights = log_weights - 1e3 * ruled_out
+    log_weights = log_weights - jax.nn.logsumexp(log_weights)
+    weights = jnp.exp(log_weights)
+    centre = weights @ particles
+    std = jnp.sqrt(weights @ (particles - centre) ** 2)  # (2,)
+    resample = 1.0 / jnp.sum(weights**2) < n / 2
+    picked = systematic_resample(k_resample, log_weights)
+    jitter = jnp.clip(bandwidth * std, 0.02, MOST_JITTER_M) * jax.random.normal(k_jitter, particles.shape)
+    drawn = particles[picked] + jitter
+    particles = jnp.where(resample, drawn if bound is None else jnp.clip(drawn, -bound, bound), particles)
+    heading = jnp.where(resample, heading[picked], heading)
+    if walks:
+        lo, hi = model.step_m
+        spread_step = 0.02 * (hi - lo) * jax.random.normal(jax.random.fold_in(k_jitter, 1), step.shape)
+        step = jnp.where(resample, jnp.clip(step[picked] + spread_step, lo, hi), step)
+    log_weights = jnp.where(resample, -jnp.log(n), log_weights)
+
+    seeded = _seeded(k_seed, log_signal, pos, altitude, n, model)
+    particles = jnp.where(first, seeded[0], particles)
+    if walks:
+        heading = jnp.where(first, seeded[1], heading)
+        step = jnp.where(first, seeded[2], step)
+    log_weights = jnp.where(first, -jnp.log(n), log_weights)
+    return Belief(particles, log_weights, belief.count + 1, heading, step)
+
+
+def _seeded(key, log_signal, pos, altitude, n: int, model: SensorModel):
+    """(n, 2) particles on the ring of ranges one reading allows, with walking headings and steps (n,) each."""
+    cfg = model.config
+    k_noise, k_dim, k_which, k_angle = jax.random.split(key, 4)
+    # Folded in, so the ring is the one a filter of a standing source draws.
+    k_heading, k_step = jax.random.split(jax.random.fold_in(key, 1))
+    clean = log_signal - model.noise_std * jax.random.normal(k_noise, (n,))
+    if model.attenuation < 1.0:
+        span = MOST_OCCLUDERS * -math.log(model.attenuation)
+        dimmed = jax.random.bernoulli(k_which, OCCLUDED_SHARE, (n,))
+        clean = clean + dimmed * span * jax.random.uniform(k_dim, (n,))
+    radius = horizontal_range(signal_range(jnp.exp(clean), cfg), altitude, cfg)
+    angle = jax.random.uniform(k_angle, (n,), maxval=2 * jnp.pi)
+    ring = pos + radius[:, None] * jnp.stack([jnp.cos(angle), jnp.sin(angle)], axis=-1)
+    heading = jax.random.uniform(k_heading, (n,), maxval=2 * jnp.pi)
+    step = jax.random.uniform(k_step, (n,), minval=model.step_m[0], maxval=model.step_m[1])
+    return ring, heading, step

@@ -1,0 +1,97 @@
+"""belief: the particle filter's sensor model, its resampling, and the env's belief term."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sourceseek_jax import belief as belief_lib
+from sourceseek_jax import observation
+from sourceseek_jax.belief import sensor_log_likelihood, systematic_resample
+from sourceseek_jax.config import EnvConfig
+from sourceseek_jax.env import SourceSeekEnv
+from sourceseek_jax.sensing import signal_strength
+
+
+def _normal_log_pdf(x, std):
+    return -0.5 * (x / std) ** 2 - math.log(std * math.sqrt(2 * math.pi))
+
+
+def _normal_cdf(x):
+    return 0.5 * (1 + math.erf(x / math.sqrt(2)))
+
+
+def test_sensor_likelihood_hand_values():
+    # No attenuation: the log reading is the clean one plus Gaussian noise.
+    for residual in (0.0, 0.1, -0.25):
+        got = float(sensor_log_likelihood(jnp.log(2.0) + residual, jnp.log(2.0), 0.1, 1.0))
+        assert got == pytest.approx(_normal_log_pdf(residual, 0.1), abs=1e-4)
+    # Attenuation 0.6: with probability 0.3 trunks dimmed it by u ~ U[0, 3 |log 0.6|].
+    span = 3 * -math.log(0.6)
+    for residual in (-0.3, 0.3):
+        dimmed = (_normal_cdf((residual + span) / 0.1) - _normal_cdf(residual / 0.1)) / span
+        want = math.log(0.7 * math.exp(_normal_log_pdf(residual, 0.1)) + 0.3 * dimmed)
+        assert float(sensor_log_likelihood(jnp.float32(residual), jnp.float32(0.0), 0.1, 0.6)) == pytest.approx(
+            want, abs=1e-4
+        )
+    # A reading darker than predicted is explained by trunks (over five times as likely); a brighter one is not.
+    below, above = (float(sensor_log_likelihood(jnp.float32(r), jnp.float32(0.0), 0.1, 0.6)) for r in (-0.3, 0.3))
+    assert below > above + math.log(5)
+
+
+def test_systematic_resampling_keeps_the_weighted_particles():
+    key = jax.random.key(0)
+    np.testing.assert_array_equal(systematic_resample(key, jnp.log(jnp.array([0.0, 0.0, 1.0, 0.0]))), [2, 2, 2, 2])
+    np.testing.assert_array_equal(systematic_resample(key, jnp.zeros(5)), np.arange(5))  # equal weights: each once
+    counts = np.bincount(np.asarray(systematic_resample(key, jnp.log(jnp.array([0.5, 0.25, 0.25, 0.0])))), minlength=4)
+    np.testing.assert_array_equal(counts, [2, 1, 1, 0])
+
+
+def test_the_env_belief_term_points_at_the_source_once_the_drone_has_flown_an_l():
+    cfg = EnvConfig(num_trees=0, observe_position=True, belief_particles=256)
+    env = SourceSeekEnv(cfg)
+    lay = observation.layout(cfg)
+
+    @jax.jit
+    def fly(key):
+        """The belief term at reset and after an L of 2 x 15 steps towards the arena's centre, and the truth then."""
+        state = env.reset(key)
+        first = state.obs[lay["belief"]]
+        toward_x = jnp.where(state.data.qpos[0] < 0, 0, 3)  # +x or -x
+        toward_y = jnp.where(state.data.qpos[1] < 0, 1, 4)  # +y or -y
+
+        def body(state, t):
+            return env.step(state, jnp.where(t < 15, toward_x, toward_y)), state.terminated
+
+        state, ended = jax.lax.scan(body, state, jnp.arange(30))
+        truth = state.source_pos[:2] - state.data.qpos[:2]
+        return first, state.obs[lay["belief"]], truth, state.obs[lay["position"]], state.data.qpos[:2], ended.any()
+
+    for key in jax.random.split(jax.random.key(5), 4):
+        first, last, truth, gps, pos, ended = (np.asarray(x) for x in fly(key))
+        if ended:  # reached the source on the way: nothing left to locate
+            continue
+        np.testing.assert_allclose(gps, [*pos, cfg.arena_size_m[0] / 2], atol=1e-5)
+        assert np.linalg.norm(first[2:]) > 5.0  # one reading: a ring, spread wide
+        # Near the line flown, range tells little sideways: the error may grow with the distance.
+        assert np.linalg.norm(last[:2] - truth) < 0.5 + 0.25 * np.linalg.norm(truth), (last, truth)
+        assert np.linalg.norm(last[2:]) < np.linalg.norm(first[2:]) / 3  # and narrowed
+
+
+def test_the_search_area_rules_out_hypotheses_outside_it():
+    """One reading near a corner allows a ring mostly outside the area; the next one leaves none there."""
+    cfg = EnvConfig(num_trees=0, source_speed_mps=(0.0, 1.2))
+    model = belief_lib.SensorModel.of(cfg)
+    pos, bound = jnp.array([-15.0, -15.0]), 18.0
+    signal = signal_strength(jnp.float32(25.0), cfg.signal_gain, cfg.signal_offset)
+    update = jax.jit(belief_lib.update, static_argnums=5)
+    first = update(belief_lib.empty(256), jax.random.key(0), pos, 2.0, signal, model, bound)
+    assert np.mean(np.any(np.abs(np.asarray(first.particles)) > bound, axis=-1)) > 0.3
+    second = update(first, jax.random.key(1), pos, 2.0, signal, model, bound)
+    outside = np.any(np.abs(np.asarray(second.particles)) > bound + 1e-3, axis=-1)
+    assert np.exp(np.asarray(second.log_weights))[outside].sum() < 1e-6
+    # Each hypothesis walks at its own speed, drawn from the task's range (0.2 s steps).
+    steps = np.asarray(second.step)
+    assert steps.min() >= 0.0 and steps.max() <= 1.2 * 0.2 + 1e-6 and steps.std() > 0.05
