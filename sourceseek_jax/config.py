@@ -141,6 +141,11 @@ def spawn_margin(arena_size_m):
     return (quarter + 2.0 - abs(quarter - 2.0)) / 2
 
 
+def spawn_bound(arena_size_m):
+    """Half side of the square where a start or a source may stand in an arena of side ``arena_size_m``."""
+    return arena_size_m / 2 - spawn_margin(arena_size_m)
+
+
 def as_range(value) -> tuple:
     """``(min, max)`` of a range field: a single number (or a 1-tuple) pins both ends; other values pass through.
 

@@ -18,7 +18,7 @@ from sourceseek_jax import conditions as conditions_lib
 from sourceseek_jax import observation
 from sourceseek_jax import reward as reward_lib
 from sourceseek_jax.actions import DIRECTIONS, NUM_ACTIONS
-from sourceseek_jax.config import EnvConfig, spawn_margin
+from sourceseek_jax.config import EnvConfig, spawn_bound
 from sourceseek_jax.forest import Forest, cast_rays, ray_directions, sample_forest, trunk_collision
 from sourceseek_jax.physics import Quadrotor, mjx
 from sourceseek_jax.sensing import heat_signal
@@ -118,7 +118,7 @@ class SourceSeekEnv:
         """
         if belief is None:
             return None
-        bound = arena / 2 - spawn_margin(arena)
+        bound = spawn_bound(arena)
         return belief_lib.update(belief, key, pos[:2], pos[2], signal, self.sensor_model, bound)
 
     def _observe(self, pos, velocity, signal, signal_history, action_history, forest, belief, arena) -> jax.Array:
@@ -137,7 +137,7 @@ class SourceSeekEnv:
 
     def _sample_positions(self, key, arena_size_m):
         cfg = self.config
-        hi = arena_size_m / 2 - spawn_margin(arena_size_m)
+        hi = spawn_bound(arena_size_m)
         lo = -hi
         k_start, k_source = jax.random.split(key)
         start_xy = jax.random.uniform(k_start, (2,), minval=lo, maxval=hi)
@@ -201,8 +201,7 @@ class SourceSeekEnv:
         heading = state.source_heading + cfg.source_turn_std_rad * jax.random.normal(key, ())
         move = state.conditions.source_speed_mps * cfg.control_period_s
         xy = state.source_pos[:2] + move * jnp.array([jnp.cos(heading), jnp.sin(heading)])
-        arena = state.conditions.arena_size_m
-        bound = arena / 2 - spawn_margin(arena)
+        bound = spawn_bound(state.conditions.arena_size_m)
         # Turn back at the edge of the spawn area.
         outside = jnp.any(jnp.abs(xy) > bound)
         heading = jnp.where(outside, heading + jnp.pi, heading)

@@ -14,7 +14,7 @@ from sourceseek_jax import belief as belief_lib
 from sourceseek_jax import observation
 from sourceseek_jax.actions import DIRECTIONS, HORIZONTAL, HORIZONTAL_HALF_TURNS, NUM_ACTIONS
 from sourceseek_jax.agents.policy import FunctionPolicy, memoryless
-from sourceseek_jax.config import EnvConfig, spawn_margin
+from sourceseek_jax.config import EnvConfig, spawn_bound
 from sourceseek_jax.sensing import horizontal_range, signal_range
 
 #: A heading whose corridor is free for less than this is blocked, m.
@@ -184,7 +184,7 @@ def _search_bound(obs: jax.Array, config: EnvConfig) -> jax.Array | None:
     if not config.observe_position:
         return None
     half = obs[observation.layout(config)["position"]][2]
-    return half - spawn_margin(2 * half)
+    return spawn_bound(2 * half)
 
 
 def _exploring(heading: jax.Array, count: jax.Array, explore_steps: int, free: jax.Array) -> jax.Array:
