@@ -92,27 +92,18 @@ def make_forest(xy, radius, height=20.0) -> Forest:
 
 # The one tiny training run -----------------------------------------------------------
 #: Flags of the smallest run that still exercises everything (a forest, learning from
-#: iteration 4 on, replay wrap-around, two devices).  The training tests share it, so
-#: with the compilation cache above each of its programs compiles once per test run.
+#: iteration 4 on, replay wrap-around, two devices, 16 validation worlds).  The training
+#: tests share it, so with the compilation cache above each of its programs (the
+#: validation's too) compiles once per test run.
 TINY_ARGV = [
     "--num-envs", "16", "--num-trees", "10", "--iterations-per-epoch", "8", "--learning-starts", "4",
     "--replay-capacity", "256", "--batch-size", "16", "--hidden", "32,16", "--conv-features", "4,4,4",
-    "--no-progress",
+    "--eval-episodes", "16", "--no-progress",
 ]  # fmt: skip
 
 
-#: The shared tiny run (``tiny_run``): 4 epochs, checkpoints and validation (16 worlds)
-#: after epochs 2 and 4.
-TINY_RUN_ARGV = TINY_ARGV + [
-    "--epochs",
-    "4",
-    "--checkpoint-every-epochs",
-    "2",
-    "--eval-every",
-    "2",
-    "--eval-episodes",
-    "16",
-]
+#: The shared tiny run (``tiny_run``): 4 epochs, checkpoints and validation after epochs 2 and 4.
+TINY_RUN_ARGV = TINY_ARGV + ["--epochs", "4", "--checkpoint-every-epochs", "2", "--eval-every", "2"]
 
 
 def tiny_config(**train):

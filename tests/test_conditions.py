@@ -31,12 +31,12 @@ def test_draws_cover_each_range_and_a_pinned_value_is_exact():
 
 def test_each_world_keeps_its_draw_and_worlds_differ():
     env = SourceSeekEnv(EnvConfig(num_trees=0, **RANGES))
-    states = jax.vmap(env.reset)(jax.random.split(jax.random.key(2), 8))
+    states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(2), 8))  # op by op costs seconds
     # Each start and source lies inside its own world's arena, the spawn margin in from its walls.
     half = np.asarray(states.conditions.arena_size_m)[:, None] / 2 - 2.0
     assert np.all(np.abs(np.asarray(states.start_pos[:, :2])) <= half + 1e-5)
     assert np.all(np.abs(np.asarray(states.source_pos[:, :2])) <= half + 1e-5)
-    after = jax.vmap(env.step)(states, np.zeros(8, np.int32))
+    after = jax.jit(jax.vmap(env.step))(states, np.zeros(8, np.int32))
     for name in RANGES:
         dealt = np.asarray(getattr(states.conditions, name))
         assert len(np.unique(dealt)) == 8
