@@ -41,6 +41,7 @@ check-wheel: $(VENV)/.installed
 
 lint: $(VENV)/.installed
 	$(PY) -m ruff check sourceseek_jax tests benchmarks train.py
+	$(PY) -m ruff format --check sourceseek_jax tests benchmarks train.py
 
 bench: $(VENV)/.installed
 	$(PY) benchmarks/physics.py

@@ -30,8 +30,7 @@ def draw(key: jax.Array, config: EnvConfig) -> Conditions:
     """Each range field drawn uniformly from its (min, max); a pinned one is its value exactly."""
     keys = jax.random.split(key, len(RANGE_FIELDS))
     values = {}
-    for k, name in zip(keys, RANGE_FIELDS):
+    for k, name in zip(keys, RANGE_FIELDS, strict=True):
         lo, hi = getattr(config, name)
         values[name] = jnp.float32(lo) + jnp.float32(hi - lo) * jax.random.uniform(k, ())
     return Conditions(**values)
-

@@ -113,7 +113,9 @@ def validate(config) -> None:
         value = getattr(config, f.name)
         items = value if isinstance(value, tuple) else (value,)
         if any(isinstance(v, float) and not math.isfinite(v) for v in items):
-            raise ValueError(f"{f.name} must be {'finite' if isinstance(value, tuple) else 'a finite number'}, got {value!r}")
+            raise ValueError(
+                f"{f.name} must be {'finite' if isinstance(value, tuple) else 'a finite number'}, got {value!r}"
+            )
     for cross in (False, True):
         for f in fields:
             value = getattr(config, f.name)

@@ -145,9 +145,7 @@ TERMS: tuple[Term, ...] = (
     Term(
         "position",
         lambda cfg: 3 if cfg.observe_position else 0,
-        lambda r, cfg: (
-            jnp.concatenate([r.pos[:2], r.arena_size_m[None] / 2]) if cfg.observe_position else r.pos[:0]
-        ),
+        lambda r, cfg: jnp.concatenate([r.pos[:2], r.arena_size_m[None] / 2]) if cfg.observe_position else r.pos[:0],
         "horizontal position in the search area (GPS) from its centre, and the area's half side, m; "
         "with `observe_position`",
         "3 or 0",

@@ -34,7 +34,9 @@ def config_from_dict(data: dict) -> Config:
         for name, value in values.items():
             if name not in hints:
                 raise ValueError(f"unknown config field {name!r}")
-            kwargs[name] = tuple(value) if typing.get_origin(hints[name]) is tuple and isinstance(value, list) else value
+            kwargs[name] = (
+                tuple(value) if typing.get_origin(hints[name]) is tuple and isinstance(value, list) else value
+            )
         return cls(**kwargs)
 
     return Config(env=build(EnvConfig, data["env"]), train=build(TrainConfig, data["train"]))

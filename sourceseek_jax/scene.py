@@ -24,9 +24,7 @@ from sourceseek_jax.files import write_atomic
 _GHOST_EVERY = 2
 
 
-def world_mjcf(
-    state: EnvState, scene_path: str | os.PathLike, path: dict | None = None
-) -> str:
+def world_mjcf(state: EnvState, scene_path: str | os.PathLike, path: dict | None = None) -> str:
     """MJCF text of one (unbatched) world state, drone placed where it is.
 
     Args:

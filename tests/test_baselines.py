@@ -5,9 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sourceseek_jax import observation
+from sourceseek_jax import belief, observation
 from sourceseek_jax.actions import HORIZONTAL
-from sourceseek_jax import belief
 from sourceseek_jax.agents.baselines import fit_source, gradient_policy, particle_filter_policy, ranging_policy
 from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.env import SourceSeekEnv

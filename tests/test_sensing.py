@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.conditions import draw
+from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.sensing import heat_signal, signal_range, signal_strength
 
 from .conftest import JIT_VARIANTS, make_forest
