@@ -68,7 +68,7 @@ def systematic_resample(key: jax.Array, log_weights: jax.Array) -> jax.Array:
     n = log_weights.shape[0]
     cumulative = jnp.cumsum(jax.nn.softmax(log_weights))
     points = (jax.random.uniform(key, ()) + jnp.arange(n)) / n
-    return jnp.minimum(jnp.searchsorted(cumulative, points), n - 1)
+    return jnp.minimum(jnp.searchsorted(cumulative, points, method="scan_unrolled"), n - 1)  # same indices, sooner
 
 
 @dataclasses.dataclass(frozen=True)
@@ -136,15 +136,55 @@ def update(
 ) -> Belief:
     """The belief after one reading ``signal`` taken at horizontal ``pos`` (2,) and ``altitude``.
 
-    The first reading seeds the particles: a ring around ``pos`` at the
-    ranges the sensor model allows for that reading (noise and dimming drawn
-    from the model), each with a heading and a speed from the task's range.
-    Every later one walks each particle one control step along its heading
-    (which turns by ``source_turn_std_rad``, as the task's person does), weights them with ``sensor_log_likelihood`` and, when the
-    effective sample size falls below half, resamples them (systematic) and
-    jitters them by the kernel bandwidth of a regularized filter (the
-    posterior's spread times N^-1/6, capped at 0.2 m), so an exact sensor
-    cannot collapse them onto one point.
+    The first reading (``belief.count`` 0) seeds it (``seed``), every later
+    one moves it on (``advance``).  Both are computed and one is kept, so a
+    caller that knows which reading it has (the env seeds at reset) calls that
+    one alone: seeding is the dearer half.
+    """
+    later = advance(belief, key, pos, altitude, signal, model, bound)
+    first = seed(belief.particles.shape[0], key, pos, altitude, signal, model)
+    return jax.tree.map(lambda a, b: jnp.where(belief.count == 0, a, b), first, later)
+
+
+def _keys(key: jax.Array):
+    """The draws of one reading: (seed, walk, resample, jitter)."""
+    return jax.random.split(key, 4)
+
+
+def seed(
+    num_particles: int, key: jax.Array, pos: jax.Array, altitude: jax.Array, signal: jax.Array, model: SensorModel
+) -> Belief:
+    """The belief after the first reading: particles on a ring around ``pos``.
+
+    The ring's radii are the ranges the sensor model allows for that reading
+    (noise and dimming drawn from the model); each particle gets a heading
+    and a speed from the task's range.
+    """
+    log_signal = jnp.log(jnp.maximum(signal, 1e-9))
+    particles, heading, step = _seeded(_keys(key)[0], log_signal, pos, altitude, num_particles, model)
+    if not model.step_m[1] > 0:  # a standing source: the hypotheses do not walk
+        heading, step = jnp.zeros(num_particles), jnp.zeros(num_particles)
+    log_weights = jnp.full(num_particles, -jnp.log(num_particles))
+    return Belief(particles, log_weights, jnp.ones((), jnp.int32), heading, step)
+
+
+def advance(
+    belief: Belief,
+    key: jax.Array,
+    pos: jax.Array,
+    altitude: jax.Array,
+    signal: jax.Array,
+    model: SensorModel,
+    bound: jax.Array | None = None,
+) -> Belief:
+    """The belief after a later reading ``signal`` at horizontal ``pos`` (2,) and ``altitude``.
+
+    It walks each particle one control step along its heading (which turns by
+    ``source_turn_std_rad``, as the task's person does), weights them with
+    ``sensor_log_likelihood`` and, when the effective sample size falls below
+    half, resamples them (systematic) and jitters them by the kernel bandwidth
+    of a regularized filter (the posterior's spread times N^-1/6, capped at
+    0.2 m), so an exact sensor cannot collapse them onto one point.
 
     With ``bound``, the filter knows the search area: the source stands in
     ``[-bound, bound]^2`` of ``pos``'s frame, a walking one turning back at
@@ -153,9 +193,8 @@ def update(
     cfg = model.config
     n = belief.particles.shape[0]
     bandwidth = n ** (-1 / 6)
-    k_seed, k_walk, k_resample, k_jitter = jax.random.split(key, 4)
+    _, k_walk, k_resample, k_jitter = _keys(key)
     log_signal = jnp.log(jnp.maximum(signal, 1e-9))
-    first = belief.count == 0
 
     particles, heading, step = belief.particles, belief.heading, belief.step
     if bound is not None:
@@ -181,21 +220,16 @@ def update(
     resample = 1.0 / jnp.sum(weights**2) < n / 2
     picked = systematic_resample(k_resample, log_weights)
     jitter = jnp.clip(bandwidth * std, 0.02, MOST_JITTER_M) * jax.random.normal(k_jitter, particles.shape)
-    drawn = particles[picked] + jitter
+    # One gather of every per-particle quantity: under vmap each gather is a loop of its own.
+    kept = jnp.concatenate([particles, heading[:, None], step[:, None]], axis=-1)[picked]
+    drawn = kept[:, :2] + jitter
     particles = jnp.where(resample, drawn if bound is None else jnp.clip(drawn, -bound, bound), particles)
-    heading = jnp.where(resample, heading[picked], heading)
+    heading = jnp.where(resample, kept[:, 2], heading)
     if walks:
         lo, hi = model.step_m
         spread_step = 0.02 * (hi - lo) * jax.random.normal(jax.random.fold_in(k_jitter, 1), step.shape)
-        step = jnp.where(resample, jnp.clip(step[picked] + spread_step, lo, hi), step)
+        step = jnp.where(resample, jnp.clip(kept[:, 3] + spread_step, lo, hi), step)
     log_weights = jnp.where(resample, -jnp.log(n), log_weights)
-
-    seeded = _seeded(k_seed, log_signal, pos, altitude, n, model)
-    particles = jnp.where(first, seeded[0], particles)
-    if walks:
-        heading = jnp.where(first, seeded[1], heading)
-        step = jnp.where(first, seeded[2], step)
-    log_weights = jnp.where(first, -jnp.log(n), log_weights)
     return Belief(particles, log_weights, belief.count + 1, heading, step)
 
 

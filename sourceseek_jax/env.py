@@ -92,15 +92,19 @@ class SourceSeekEnv:
 
     Args:
       config: the world's settings.
+      task: the task the drone was built for (default: ``config``).  Its
+        onboard filter assumes that task's ranges, never the world's: a drone
+        trained on a task and flown in a world that pins or moves a setting
+        (``evaluate --signal-noise-std 0.1``, a sweep) is not told the change.
     """
 
-    def __init__(self, config: EnvConfig):
+    def __init__(self, config: EnvConfig, task: EnvConfig | None = None):
         self.config = config
         self.quadrotor = Quadrotor(config)
         self.ray_directions = jnp.asarray(ray_directions(config))
         self.action_velocities = jnp.asarray(DIRECTIONS * config.scaling_factor_mps)
         self.metric_names = tuple(map(reward_lib.metric_name, reward_lib.TASK_TERMS)) + OUTCOME_METRICS
-        self.sensor_model = belief_lib.SensorModel.of(config)
+        self.sensor_model = belief_lib.SensorModel.of(task or config)
 
     @property
     def observation_size(self) -> int:
@@ -114,12 +118,15 @@ class SourceSeekEnv:
     def _believe(self, belief, key, pos, signal, arena):
         """The onboard filter after the reading ``signal`` at ``pos`` (3,); None when it is off.
 
-        It knows the search area (side ``arena``), where the source may stand.
+        ``belief`` None seeds it from this first reading (at reset).  It knows
+        the search area (side ``arena``), where the source may stand.
         """
-        if belief is None:
+        if not self.config.belief_particles:
             return None
+        if belief is None:
+            return belief_lib.seed(self.config.belief_particles, key, pos[:2], pos[2], signal, self.sensor_model)
         bound = spawn_bound(arena)
-        return belief_lib.update(belief, key, pos[:2], pos[2], signal, self.sensor_model, bound)
+        return belief_lib.advance(belief, key, pos[:2], pos[2], signal, self.sensor_model, bound)
 
     def _observe(self, pos, velocity, signal, signal_history, action_history, forest, belief, arena) -> jax.Array:
         mode = self.config.depth_mode
@@ -160,8 +167,7 @@ class SourceSeekEnv:
         start = jnp.concatenate([start_xy, jnp.array([cfg.start_altitude_m])])
         source = jnp.concatenate([source_xy, jnp.array([cfg.source_height_m])])
         sensed = heat_signal(start, source, forest, cfg, conditions, k_signal)
-        empty = belief_lib.empty(cfg.belief_particles) if cfg.belief_particles else None
-        belief = self._believe(empty, jax.random.fold_in(key, 2), start, sensed["signal"], arena)
+        belief = self._believe(None, jax.random.fold_in(key, 2), start, sensed["signal"], arena)
         step_length = cfg.scaling_factor_mps * cfg.control_period_s
         horizon = jnp.ceil(cfg.horizon_factor * sensed["distance_m"] / step_length)
         history = jnp.full((cfg.history_length,), sensed["signal"])
@@ -245,7 +251,9 @@ class SourceSeekEnv:
         belief = self._believe(
             state.belief, jax.random.fold_in(state.key, 1), pos, sensed["signal"], state.conditions.arena_size_m
         )
-        obs = self._observe(pos, velocity, sensed["signal"], signal_history, action_history, state.forest, belief, half * 2)
+        obs = self._observe(
+            pos, velocity, sensed["signal"], signal_history, action_history, state.forest, belief, half * 2
+        )
         step_count = state.step_count + 1
         path_length = state.path_length_m + jnp.linalg.norm(pos - prev_pos)
         episode_return = state.episode_return + reward
