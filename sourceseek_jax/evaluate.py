@@ -25,7 +25,7 @@ from sourceseek_jax.agents.policy import Policy
 from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.env import SourceSeekEnv
 from sourceseek_jax.files import write_atomic
-from sourceseek_jax.heldout import SPLITS, eval_keys, evaluate_policies, rollout
+from sourceseek_jax.heldout import SPLITS, eval_keys, evaluate_policies, fly_all
 
 PROG = "evaluate"
 SCHEMA_VERSION = 2
@@ -98,8 +98,8 @@ def format_by_condition(rows: dict) -> str:
     lines = []
     first = next(iter(rows.values()), {})
     for field, bins in first.get("by_condition", {}).items():
-        heads = [f"{b['low']:.3g}-{b['high']:.3g}" for b in bins]
-        lines.append(f"success (collision) by {field}: " + ", ".join(f"{h} ({b['episodes']})" for h, b in zip(heads, bins)))
+        heads = [f"{b['low']:.3g}-{b['high']:.3g} ({b['episodes']})" for b in bins]
+        lines.append(f"success (collision) by {field}: " + ", ".join(heads))
         for name, row in rows.items():
             cells = [
                 "-" if b["success_rate"] is None else f"{b['success_rate']:.2f} ({b['collision_rate']:.2f})"
@@ -238,7 +238,9 @@ def main(argv=None) -> int:
         "env_overrides": overrides,
     }
     if args.sweep:
-        sweep = run_sweep(sweep_configs, agents, wanted, args.episodes, args.eval_seed, args.split, field)
+        sweep = run_sweep(
+            sweep_configs, agents, wanted, args.episodes, args.eval_seed, args.split, field, run.config.env
+        )
         print(format_sweep(sweep))
         from sourceseek_jax.plots import plot_sweep
 
@@ -248,8 +250,9 @@ def main(argv=None) -> int:
         print(f"wrote {out} and {summary['plot']}")
         return 0
 
-    policies = {**agents, **_pick(baseline_policies(env_config), wanted)}
-    rows = evaluate_policies(env_config, policies, args.episodes, args.eval_seed, args.split)
+    task = run.config.env  # what the drone and the searchers were built for
+    policies = {**agents, **_pick(baseline_policies(env_config, task), wanted)}
+    rows = evaluate_policies(env_config, policies, args.episodes, args.eval_seed, args.split, task)
     print(format_table(rows))
     if breakdown := format_by_condition(rows):
         print(breakdown)
@@ -260,14 +263,11 @@ def main(argv=None) -> int:
     if args.plots:
         from sourceseek_jax.plots import plot_trajectories
 
-        env = SourceSeekEnv(env_config)
+        env = SourceSeekEnv(env_config, task)
         keys = eval_keys(args.split, args.eval_seed, 4)
         shown = {n: p for n, p in policies.items() if not n.startswith("agent/") or n == "agent/seed0"}
-        paths = {
-            name: jax.device_get(jax.jit(lambda k, p=p: rollout(env, p, k, record_path=True))(keys))
-            for name, p in shown.items()
-        }
-        worlds = jax.device_get(jax.vmap(env.reset)(keys))
+        paths = fly_all(env, shown, keys, record_path=True)
+        worlds = jax.device_get(jax.jit(jax.vmap(env.reset))(keys))
         summary["plots"] = [str(plot_trajectories(env_config, worlds, paths, run_dir / "trajectories.png"))]
     out = write_atomic(run_dir / "eval.json", json.dumps(summary, indent=2) + "\n")
     print(f"wrote {out}")
@@ -281,19 +281,22 @@ def _replaced(env_config: EnvConfig, field: str, value, sweep: str) -> EnvConfig
         raise ValueError(f"--sweep {sweep}: {field}={value:g} does not fit this run's worlds: {err}") from None
 
 
-def run_sweep(configs: dict, agents: dict, wanted: list[str], episodes: int, eval_seed: int, split: str, field: str):
+def run_sweep(
+    configs: dict, agents: dict, wanted: list[str], episodes: int, eval_seed: int, split: str, field: str, task
+):
     """Every policy's success and collision rates at each of ``configs`` (value -> EnvConfig).
 
-    The searchers are rebuilt for each value (they are given the task's
-    constants); the agent of a ``--num-seeds`` run is reported as its mean
+    Neither the drone's onboard filter nor the searchers are told the value:
+    they assume ``task``'s ranges (the run's, what they were built for), the
+    worlds move.  The agent of a ``--num-seeds`` run is reported as its mean
     over seeds, with each seed's rates under ``per_seed``.
     """
     success: dict = {}
     collision: dict = {}
     per_seed: dict = {}
     for cfg in configs.values():
-        policies = {**agents, **_pick(baseline_policies(cfg), wanted)}
-        rows = evaluate_policies(cfg, policies, episodes, eval_seed, split)
+        policies = {**agents, **_pick(baseline_policies(cfg, task), wanted)}
+        rows = evaluate_policies(cfg, policies, episodes, eval_seed, split, task)
         if len(agents) > 1:
             for name in agents:
                 per_seed.setdefault(name, {"success_rate": [], "collision_rate": []})

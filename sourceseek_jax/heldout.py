@@ -176,30 +176,46 @@ def by_condition(result: dict) -> dict:
 
 
 def evaluate_policies(
-    env_config: EnvConfig, policies: dict[str, Policy], episodes: int, eval_seed: int = 0, split: str = "val"
+    env_config: EnvConfig,
+    policies: dict[str, Policy],
+    episodes: int,
+    eval_seed: int = 0,
+    split: str = "val",
+    task: EnvConfig | None = None,
 ) -> dict:
     """Summaries of every policy on the same held-out worlds (``episodes`` of ``split``).
+
+    ``task`` is the task the drone was built for (``SourceSeekEnv``'s): its
+    onboard filter assumes that task's ranges in worlds of ``env_config``.
+    """
+    env = SourceSeekEnv(env_config, task)
+    results = fly_all(env, policies, eval_keys(split, eval_seed, episodes))
+    return {name: summarize(result) for name, result in results.items()}
+
+
+def fly_all(env: SourceSeekEnv, policies: dict[str, Policy], keys: jax.Array, record_path: bool = False) -> dict:
+    """``rollout`` of every policy in the worlds of ``keys``, fetched to the host, by name.
 
     Policies whose memories have the same structure and shapes share one compiled
     rollout: the policy is picked by an index (``lax.switch``), so the world's
     step, most of the program, compiles once per memory structure rather than
     once per policy.
     """
-    env = SourceSeekEnv(env_config)
-    keys = eval_keys(split, eval_seed, episodes)
     groups: dict = {}
     for name, policy in policies.items():
         memory = jax.eval_shape(policy.init, keys[0])
         layout = (jax.tree.structure(memory), tuple((x.shape, x.dtype) for x in jax.tree.leaves(memory)))
         groups.setdefault(layout, []).append(name)
-    rows = {}
+    results = {}
     for names in groups.values():
         run = jax.jit(
-            lambda keys, index, names=names: rollout(env, _switched([policies[n] for n in names], index), keys)
+            lambda keys, index, names=names: rollout(
+                env, _switched([policies[n] for n in names], index), keys, record_path
+            )
         )
         for i, name in enumerate(names):
-            rows[name] = summarize(jax.device_get(run(keys, jnp.int32(i))))
-    return {name: rows[name] for name in policies}
+            results[name] = jax.device_get(run(keys, jnp.int32(i)))
+    return {name: results[name] for name in policies}
 
 
 def _switched(policies: list[Policy], index: jax.Array) -> FunctionPolicy:

@@ -131,18 +131,16 @@ def _render(args, run, env_config, wanted: list[str]) -> int:
     from sourceseek_jax.env import SourceSeekEnv
     from sourceseek_jax.evaluate import agent_policies
     from sourceseek_jax.frames import gl_reason
-    from sourceseek_jax.heldout import eval_keys, rollout
+    from sourceseek_jax.heldout import eval_keys, fly_all
     from sourceseek_jax.scene import write_world_mjcf
 
-    available = {**agent_policies(run, 1), **baseline_policies(env_config)}
+    task = run.config.env  # what the drone and the searchers were built for: overrides move the world only
+    available = {**agent_policies(run, 1), **baseline_policies(env_config, task)}
     policies = {n: available[n] for n in wanted}
-    env = SourceSeekEnv(env_config)
+    env = SourceSeekEnv(env_config, task)
     keys = eval_keys(args.split, args.eval_seed, args.episodes)
-    worlds = jax.device_get(jax.vmap(env.reset)(keys))
-    traces = {
-        name: jax.device_get(jax.jit(lambda k, p=p: rollout(env, p, k, record_path=True))(keys))
-        for name, p in policies.items()
-    }
+    worlds = jax.device_get(jax.jit(jax.vmap(env.reset))(keys))
+    traces = fly_all(env, policies, keys, record_path=True)
 
     def world(k):
         return jax.tree.map(lambda x: x[k], worlds)

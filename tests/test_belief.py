@@ -95,3 +95,36 @@ def test_the_search_area_rules_out_hypotheses_outside_it():
     # Each hypothesis walks at its own speed, drawn from the task's range (0.2 s steps).
     steps = np.asarray(second.step)
     assert steps.min() >= 0.0 and steps.max() <= 1.2 * 0.2 + 1e-6 and steps.std() > 0.05
+
+
+def test_update_is_seed_on_the_first_reading_and_advance_after():
+    """The env calls ``seed`` at reset and ``advance`` after; the baseline calls ``update``: one filter."""
+    cfg = EnvConfig(num_trees=0, source_speed_mps=(0.0, 1.2), los_attenuation=(0.6, 1.0))
+    model = belief_lib.SensorModel.of(cfg)
+    pos, bound = jnp.array([3.0, -4.0]), 18.0
+    signal = signal_strength(jnp.float32(12.0), cfg.signal_gain, cfg.signal_offset)
+    update = jax.jit(belief_lib.update, static_argnums=5)
+    k1, k2 = jax.random.key(1), jax.random.key(2)
+    by_update = update(belief_lib.empty(64), k1, pos, 2.0, signal, model, bound)
+    seeded = jax.jit(belief_lib.seed, static_argnums=(0, 5))(64, k1, pos, 2.0, signal, model)
+    assert int(seeded.count) == 1 and jnp.allclose(jnp.exp(seeded.log_weights).sum(), 1.0)
+    for a, b in zip(jax.tree.leaves(by_update), jax.tree.leaves(seeded), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    moved = pos + 1.0
+    by_update = update(by_update, k2, moved, 2.0, 0.9 * signal, model, bound)
+    advanced = jax.jit(belief_lib.advance, static_argnums=5)(seeded, k2, moved, 2.0, 0.9 * signal, model, bound)
+    assert int(advanced.count) == 2
+    for a, b in zip(jax.tree.leaves(by_update), jax.tree.leaves(advanced), strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6, atol=1e-6)
+    assert not np.array_equal(np.asarray(advanced.particles), np.asarray(seeded.particles))  # it walked
+
+
+def test_a_drone_flown_outside_its_task_keeps_the_filter_it_was_built_with():
+    """``evaluate --signal-noise-std 0``, a sweep: the world is pinned, the drone's filter is not told."""
+    task = EnvConfig(num_trees=0, signal_noise_std=(0.0, 0.15), los_attenuation=(0.6, 1.0), belief_particles=64)
+    world = EnvConfig(num_trees=0, signal_noise_std=0.0, los_attenuation=1.0, belief_particles=64)
+    built = SourceSeekEnv(world, task).sensor_model
+    assert built.noise_std == pytest.approx(math.hypot(0.15, belief_lib.NOISE_FLOOR))
+    assert built.attenuation == 0.6
+    told = SourceSeekEnv(world).sensor_model  # a drone built for the pinned world itself
+    assert told.noise_std == pytest.approx(belief_lib.NOISE_FLOOR) and told.attenuation == 1.0

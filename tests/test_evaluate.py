@@ -108,11 +108,23 @@ def test_a_multi_seed_run_is_reported_per_seed_and_over_seeds(two_seed_run, caps
         assert name in printed
 
 
-def test_a_sweep_writes_a_table_and_a_plot_for_every_value(two_seed_run, capsys):
-    from sourceseek_jax import evaluate
+def test_a_sweep_writes_a_table_and_a_plot_for_every_value(two_seed_run, capsys, monkeypatch):
+    from sourceseek_jax import evaluate, heldout, runs
 
+    built = []  # the (world, task) of every env the sweep flies
+
+    class Spy(heldout.SourceSeekEnv):
+        def __init__(self, config, task=None):
+            built.append((config, task))
+            super().__init__(config, task)
+
+    monkeypatch.setattr(heldout, "SourceSeekEnv", Spy)
     argv = ["--run", str(two_seed_run), "--sweep", "occlusion", "--episodes", "8", "--policies", "agent,oracle"]
     assert evaluate.main(argv) == 0
+    # The worlds move; the drone is built for the run's task and is not told the value.
+    task = runs.load_run_config(two_seed_run).env
+    assert [w.los_attenuation for w, _ in built] == [(v, v) for v in (1.0, 0.8, 0.6)]
+    assert all(t == task for _, t in built)
     printed = capsys.readouterr().out
     sweep = json.loads((two_seed_run / "sweep_occlusion.json").read_text())
     assert sweep["field"] == "los_attenuation" and sweep["values"] == [1.0, 0.8, 0.6]

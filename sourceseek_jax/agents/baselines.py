@@ -300,7 +300,9 @@ class ParticleMemory:
     heading: jax.Array  # () int32 first heading of the exploration (slot in HORIZONTAL)
 
 
-def particle_filter_policy(config: EnvConfig, num_particles: int = 512, explore_steps: int = 3) -> FunctionPolicy:
+def particle_filter_policy(
+    config: EnvConfig, num_particles: int = 512, explore_steps: int = 3, task: EnvConfig | None = None
+) -> FunctionPolicy:
     """A bootstrap particle filter over the source's horizontal position; flies to the posterior mean.
 
     Each step updates its belief with the reading (``belief.update``: the
@@ -312,11 +314,13 @@ def particle_filter_policy(config: EnvConfig, num_particles: int = 512, explore_
     along one heading and then the perpendicular one for ``explore_steps``
     steps each, and then flies the free horizontal action that closes most
     of the gap to the posterior mean, with the oracle's avoidance.  The
-    particle count is fixed, so it compiles once.
+    particle count is fixed, so it compiles once.  Its sensor model is that
+    of ``task`` (default: ``config``), the task it was built for, as the
+    drone's onboard filter (``SourceSeekEnv``'s ``task``).
     """
     lay = observation.layout(config)
     horizontal = jnp.asarray(HORIZONTAL)
-    model = belief_lib.SensorModel.of(config)
+    model = belief_lib.SensorModel.of(task or config)
 
     def init(key):
         return ParticleMemory(
@@ -354,14 +358,15 @@ def oracle_policy(config: EnvConfig) -> FunctionPolicy:
     return memoryless(act, privileged=True)
 
 
-def baseline_policies(config: EnvConfig) -> dict[str, FunctionPolicy]:
-    """Every classical searcher, by name."""
+def baseline_policies(config: EnvConfig, task: EnvConfig | None = None) -> dict[str, FunctionPolicy]:
+    """Every classical searcher, by name, for worlds of ``config``; those that model the
+    sensor assume ``task``'s ranges (default: ``config``'s), as ``SourceSeekEnv`` does."""
     return {
         "random": random_policy(config),
         "chemotaxis": chemotaxis_policy(config),
         "chemotaxis_avoid": chemotaxis_policy(config, avoid=True),
         "gradient": gradient_policy(config),
         "ranging": ranging_policy(config),
-        "particle_filter": particle_filter_policy(config),
+        "particle_filter": particle_filter_policy(config, task=task),
         "oracle": oracle_policy(config),
     }
