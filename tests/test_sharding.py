@@ -49,9 +49,9 @@ def test_sharded_sample_is_the_plain_sample(batch_size):
 
 @pytest.mark.float_sensitive
 def test_one_and_two_devices_train_alike():
-    one = make_train(SMALL)
+    one = make_train(SMALL, sharding.make_mesh(1))
     start1 = one.init_placed(one.root_key())
-    carry1, m1 = one.compile_epoch(start1)(start1)  # the CLI's program on one device
+    carry1, m1 = one.compile_epoch(start1)(start1)  # the CLI's program with --devices 1 (resumed below too)
     two = make_train(SMALL, sharding.make_mesh(2))
     start = two.init_placed(two.root_key())
     assert start.env.obs.sharding.spec[0] == sharding.WORLDS

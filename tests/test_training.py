@@ -128,11 +128,11 @@ def test_seeds_differ_and_seed_i_alone_reproduces_seed_i():
     p0, p1 = (jax.tree.map(lambda x, i=i: x[i], carry.train.params) for i in (0, 1))
     assert not trees_equal(p0, p1)
     assert not np.array_equal(np.asarray(carry.env.obs[0]), np.asarray(carry.env.obs[1]))
-    alone = make_train(tiny_config(seed=4))
+    alone = make_train(tiny_config(seed=4), launch.device_mesh(base, None))
     start = alone.init_placed(alone.root_key())
-    single, _ = alone.compile_epoch(start)(start)  # the CLI's one-device program, which other tests compile too
-    # vmap may reorder float32 operations, so states agree to rounding; the
-    # trajectory itself (every action taken, every episode end) is identical.
+    single, _ = alone.compile_epoch(start)(start)  # the CLI's program (both devices), which tiny_run compiled
+    # vmap and the split over devices may reorder float32 operations, so states agree
+    # to rounding; the trajectory itself (every action taken, every episode end) is identical.
     np.testing.assert_array_equal(np.asarray(single.replay.action), np.asarray(carry.replay.action[1]))
     np.testing.assert_array_equal(np.asarray(single.replay.last), np.asarray(carry.replay.last[1]))
     np.testing.assert_allclose(np.asarray(single.env.obs), np.asarray(carry.env.obs[1]), rtol=1e-4, atol=1e-5)
