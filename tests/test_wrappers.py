@@ -21,22 +21,21 @@ def worlds(env):
 
 
 def test_no_nan_over_1000_random_steps_in_64_worlds(worlds):
-    vec, _, _ = worlds
+    _, reset, step = worlds  # the step the other tests call: compiled once for all of them
+    k_reset, k_act = jax.random.split(jax.random.key(0))
+    states = reset(jax.random.split(k_reset, 64))
 
     @jax.jit
-    def rollout(key):
-        k_reset, k_act = jax.random.split(key)
-        states = vec.reset(jax.random.split(k_reset, 64))
+    def check(states):
+        bad = ~jnp.all(jnp.isfinite(states.obs)) | ~jnp.all(jnp.isfinite(states.data.qpos))
+        return bad, jnp.sum(states.terminated | states.truncated)
 
-        def body(states, k):
-            states = vec.step(states, jax.random.randint(k, (64,), 0, 7))
-            bad = ~jnp.all(jnp.isfinite(states.obs)) | ~jnp.all(jnp.isfinite(states.data.qpos))
-            return states, (bad, states.terminated | states.truncated)
-
-        return jax.lax.scan(body, states, jax.random.split(k_act, 1000))[1]
-
-    bad, done = rollout(jax.random.key(0))
-    assert not bool(jnp.any(bad))
+    seen = []
+    for actions in jax.random.randint(k_act, (1000, 64), 0, 7):
+        states = step(states, actions)
+        seen.append(check(states))
+    bad, done = (np.asarray(x) for x in zip(*jax.device_get(seen), strict=True))
+    assert not bad.any()
     assert int(done.sum()) > 64  # episodes ended and were reset along the way
 
 
