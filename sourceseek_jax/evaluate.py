@@ -224,6 +224,7 @@ def main(argv=None) -> int:
         return report(PROG, err)
 
     seeds = run.config.train.num_seeds
+    task = run.config.env  # what the drone and the searchers were built for: overrides move the worlds only
     agents = agent_policies(run, seeds) if "agent" in wanted else {}
     where = f"{args.episodes} {args.split} worlds (eval seed {args.eval_seed})"
     print(f"run {run_dir}, checkpoint after epoch {run.epoch}, {where}")
@@ -238,9 +239,7 @@ def main(argv=None) -> int:
         "env_overrides": overrides,
     }
     if args.sweep:
-        sweep = run_sweep(
-            sweep_configs, agents, wanted, args.episodes, args.eval_seed, args.split, field, run.config.env
-        )
+        sweep = run_sweep(sweep_configs, agents, wanted, args.episodes, args.eval_seed, args.split, field, task)
         print(format_sweep(sweep))
         from sourceseek_jax.plots import plot_sweep
 
@@ -250,7 +249,6 @@ def main(argv=None) -> int:
         print(f"wrote {out} and {summary['plot']}")
         return 0
 
-    task = run.config.env  # what the drone and the searchers were built for
     policies = {**agents, **_pick(baseline_policies(env_config, task), wanted)}
     rows = evaluate_policies(env_config, policies, args.episodes, args.eval_seed, args.split, task)
     print(format_table(rows))
