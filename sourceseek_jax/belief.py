@@ -32,6 +32,12 @@ MOST_OCCLUDERS = 3
 #: Most std of the jitter after resampling, m: below the particles' spacing on the
 #: first reading's ring (2 pi 30 m / 512), so a wide belief does not diffuse.
 MOST_JITTER_M = 0.2
+#: Share of the particles each resampling draws afresh on the ring the current
+#: reading allows, with new headings and speeds ("sensor resetting"): a filter
+#: whose hypotheses all lost the person (who turned away from every walking
+#: hypothesis, or whose reading trunks dimmed) recovers within a few readings
+#: instead of never.  docs/tuning.md has the figures.
+RESEED_SHARE = 1 / 16
 
 
 def sensor_log_likelihood(log_signal: jax.Array, predicted: jax.Array, noise_std, attenuation: float) -> jax.Array:
@@ -63,11 +69,13 @@ def sensor_log_likelihood(log_signal: jax.Array, predicted: jax.Array, noise_std
     return jnp.logaddexp(jnp.log1p(-OCCLUDED_SHARE) + noisy, jnp.log(OCCLUDED_SHARE) + dimmed)
 
 
-def systematic_resample(key: jax.Array, log_weights: jax.Array) -> jax.Array:
-    """Indices of N particles drawn in proportion to their weights, with one uniform offset (low variance)."""
+def systematic_resample(key: jax.Array, log_weights: jax.Array, count: int | None = None) -> jax.Array:
+    """Indices of ``count`` (default N) particles drawn in proportion to their weights, with one
+    uniform offset (low variance)."""
     n = log_weights.shape[0]
+    count = count or n
     cumulative = jnp.cumsum(jax.nn.softmax(log_weights))
-    points = (jax.random.uniform(key, ()) + jnp.arange(n)) / n
+    points = (jax.random.uniform(key, ()) + jnp.arange(count)) / count
     return jnp.minimum(jnp.searchsorted(cumulative, points, method="scan_unrolled"), n - 1)  # same indices, sooner
 
 
@@ -184,7 +192,9 @@ def advance(
     ``sensor_log_likelihood`` and, when the effective sample size falls below
     half, resamples them (systematic) and jitters them by the kernel bandwidth
     of a regularized filter (the posterior's spread times N^-1/6, capped at
-    0.2 m), so an exact sensor cannot collapse them onto one point.
+    0.2 m), so an exact sensor cannot collapse them onto one point.  A
+    resampling draws ``1 - RESEED_SHARE`` of the particles so, and the rest
+    afresh on the ring this reading allows, as ``seed`` draws the first.
 
     With ``bound``, the filter knows the search area: the source stands in
     ``[-bound, bound]^2`` of ``pos``'s frame, a walking one turning back at
@@ -193,7 +203,7 @@ def advance(
     cfg = model.config
     n = belief.particles.shape[0]
     bandwidth = n ** (-1 / 6)
-    _, k_walk, k_resample, k_jitter = _keys(key)
+    k_reseed, k_walk, k_resample, k_jitter = _keys(key)
     log_signal = jnp.log(jnp.maximum(signal, 1e-9))
 
     particles, heading, step = belief.particles, belief.heading, belief.step
@@ -218,10 +228,16 @@ def advance(
     centre = weights @ particles
     std = jnp.sqrt(weights @ (particles - centre) ** 2)  # (2,)
     resample = 1.0 / jnp.sum(weights**2) < n / 2
-    picked = systematic_resample(k_resample, log_weights)
+    fresh = round(n * RESEED_SHARE)
+    picked = systematic_resample(k_resample, log_weights, n - fresh)
     jitter = jnp.clip(bandwidth * std, 0.02, MOST_JITTER_M) * jax.random.normal(k_jitter, particles.shape)
     # One gather of every per-particle quantity: under vmap each gather is a loop of its own.
     kept = jnp.concatenate([particles, heading[:, None], step[:, None]], axis=-1)[picked]
+    if fresh:
+        ring, ring_heading, ring_step = _seeded(k_reseed, log_signal, pos, altitude, fresh, model)
+        if not walks:
+            ring_heading, ring_step = jnp.zeros(fresh), jnp.zeros(fresh)
+        kept = jnp.concatenate([kept, jnp.concatenate([ring, ring_heading[:, None], ring_step[:, None]], -1)])
     drawn = kept[:, :2] + jitter
     particles = jnp.where(resample, drawn if bound is None else jnp.clip(drawn, -bound, bound), particles)
     heading = jnp.where(resample, kept[:, 2], heading)

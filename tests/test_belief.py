@@ -47,6 +47,33 @@ def test_systematic_resampling_keeps_the_weighted_particles():
     np.testing.assert_array_equal(systematic_resample(key, jnp.zeros(5)), np.arange(5))  # equal weights: each once
     counts = np.bincount(np.asarray(systematic_resample(key, jnp.log(jnp.array([0.5, 0.25, 0.25, 0.0])))), minlength=4)
     np.testing.assert_array_equal(counts, [2, 1, 1, 0])
+    # Fewer than N: the draws of a resampling that leaves room for fresh particles.
+    np.testing.assert_array_equal(systematic_resample(key, jnp.log(jnp.array([0.5, 0.0, 0.0, 0.5])), 2), [0, 3])
+
+
+@pytest.mark.parametrize("reseed", [True, False], ids=["reseeded", "not"])
+def test_a_filter_that_lost_the_person_finds_them_again_by_reseeding(reseed, monkeypatch):
+    """Every hypothesis 30 m from the truth: only the share drawn afresh on each reading's ring brings it back."""
+    if not reseed:
+        monkeypatch.setattr(belief_lib, "RESEED_SHARE", 0.0)
+    cfg = EnvConfig(num_trees=0)
+    model = belief_lib.SensorModel.of(cfg)
+    source = jnp.array([10.0, 10.0])
+    n = 256
+    lost = jnp.array([-15.0, -15.0]) + jax.random.uniform(jax.random.key(0), (n, 2), minval=-1.0, maxval=1.0)
+    belief = belief_lib.Belief(lost, jnp.full(n, -math.log(n)), jnp.ones((), jnp.int32), jnp.zeros(n), jnp.zeros(n))
+    for t, key in enumerate(jax.random.split(jax.random.key(1), 30)):  # op by op: RESEED_SHARE is read as it runs
+        pos = 5.0 * jnp.array([math.cos(0.3 * t), math.sin(0.3 * t)])  # circling: no mirror image of the truth
+        d = jnp.sqrt(jnp.sum((source - pos) ** 2) + (2.0 - cfg.source_height_m) ** 2)
+        signal = signal_strength(d, cfg.signal_gain, cfg.signal_offset)
+        belief = belief_lib.advance(belief, key, pos, 2.0, signal, model, 20.0)
+    weights = np.exp(np.asarray(belief.log_weights))
+    near = weights[np.linalg.norm(np.asarray(belief.particles - source), axis=-1) < 2.0].sum()
+    error = float(jnp.linalg.norm(belief_lib.mean(belief) - source))
+    if reseed:
+        assert near > 0.8 and error < 1.0, (near, error)
+    else:  # jittered by at most MOST_JITTER_M a reading, it cannot walk there
+        assert near == 0 and error > 20.0, (near, error)
 
 
 def test_the_env_belief_term_points_at_the_source_once_the_drone_has_flown_an_l():
