@@ -76,16 +76,22 @@ def _rebuild(stored: dict, template):
     return jax.tree.unflatten(treedef, rebuilt)
 
 
+#: The run's own folders of checkpoints: the newest few, and the one of the best validation.
+LATEST, BEST = "checkpoints", "best"
+
+
 class Checkpointer:
-    """Saves and restores carries under ``run_dir/checkpoints``.
+    """Saves and restores carries under ``run_dir/folder``.
 
     Args:
       run_dir: the run directory.
       keep: checkpoints kept (older ones are deleted).
+      folder: ``LATEST`` (every ``--checkpoint-every-epochs``) or ``BEST``
+        (the epoch of the best validation success so far, one kept).
     """
 
-    def __init__(self, run_dir: str | Path, keep: int = 3):
-        self.directory = (Path(run_dir) / "checkpoints").resolve()
+    def __init__(self, run_dir: str | Path, keep: int = 3, folder: str = LATEST):
+        self.directory = (Path(run_dir) / folder).resolve()
         options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True, enable_async_checkpointing=False)
         self.manager = ocp.CheckpointManager(self.directory, options=options)
 

@@ -1,7 +1,8 @@
 """Greedy evaluation on held-out worlds, against the classical searchers.
 
 ``python -m sourceseek_jax.evaluate --run runs/<name> --split test`` restores
-the run's latest checkpoint, flies ``--episodes`` held-out worlds with the
+the run's latest checkpoint (``--checkpoint best``: the one of its best
+validation success), flies ``--episodes`` held-out worlds with the
 greedy agent (each seed of a ``--num-seeds`` run) and with every searcher
 (the same worlds for all), prints a table and writes ``eval.json`` (and, with
 ``--plots``, trajectories.png) into the run directory.  ``--sweep NAME`` flies
@@ -155,8 +156,14 @@ def policy_names() -> list[str]:
 
 
 def add_run_flags(parser, split_help: str) -> None:
-    """The flags of every command that flies a run: ``--run``, ``--split``, ``--eval-seed``."""
+    """The flags of every command that flies a run: ``--run``, ``--checkpoint``, ``--split``, ``--eval-seed``."""
     parser.add_argument("--run", required=True, help="run directory with checkpoints")
+    parser.add_argument(
+        "--checkpoint",
+        choices=("latest", "best"),
+        default="latest",
+        help="the newest checkpoint (default), or the one of the epoch with the best validation success",
+    )
     parser.add_argument("--split", choices=tuple(SPLITS), default="val", help=split_help)
     parser.add_argument("--eval-seed", type=int, default=0, help="seed of the held-out worlds (default: 0)")
 
@@ -182,7 +189,9 @@ def load_checked_run(args):
     run_dir = Path(args.run)
     if not (run_dir / "checkpoints").is_dir():
         raise UsageError(f"--run {run_dir}: no checkpoints directory there")
-    run = load_run(run_dir)
+    if args.checkpoint == "best" and not (run_dir / "best").is_dir():
+        raise UsageError(f"--checkpoint best: {run_dir} has no best/ (it never validated: --eval-every 0)")
+    run = load_run(run_dir, best=args.checkpoint == "best")
     return run, dataclasses.replace(run.config.env, **world_overrides(args))
 
 
@@ -227,10 +236,11 @@ def main(argv=None) -> int:
     task = run.config.env  # what the drone and the searchers were built for: overrides move the worlds only
     agents = agent_policies(run, seeds) if "agent" in wanted else {}
     where = f"{args.episodes} {args.split} worlds (eval seed {args.eval_seed})"
-    print(f"run {run_dir}, checkpoint after epoch {run.epoch}, {where}")
+    print(f"run {run_dir}, {args.checkpoint} checkpoint, after epoch {run.epoch}, {where}")
     common = {
         "schema_version": SCHEMA_VERSION,
         "run": str(run_dir),
+        "checkpoint": args.checkpoint,
         "checkpoint_epoch": run.epoch,
         "split": args.split,
         "episodes": args.episodes,

@@ -148,20 +148,24 @@ class Run:
         return jax.tree.map(lambda x: x[seed_index], params)
 
 
-def load_run(run_dir: str | os.PathLike, epoch: int | None = None, mesh=None, flag: str = "--run") -> Run:
+def load_run(
+    run_dir: str | os.PathLike, epoch: int | None = None, mesh=None, flag: str = "--run", best: bool = False
+) -> Run:
     """Loads ``run_dir``: its config, a trainer (over ``mesh``) and its newest intact checkpoint (or ``epoch``'s).
+
+    With ``best``, the checkpoint of the epoch with the best validation success instead.
 
     Raises:
       UsageError: not a run directory, or its config.json cannot be read.
       CheckpointError: no checkpoint, or none that restores for this config.
     """
     from sourceseek_jax.agents.dqn.train import make_train  # heavy imports after the input is checked
-    from sourceseek_jax.checkpoint import Checkpointer
+    from sourceseek_jax.checkpoint import BEST, LATEST, Checkpointer
 
     run_dir = Path(run_dir)
     config = load_run_config(run_dir, flag)
     trainer = make_train(config, mesh)
-    checkpointer = Checkpointer(run_dir, keep=config.train.keep_checkpoints)
+    checkpointer = Checkpointer(run_dir, keep=config.train.keep_checkpoints, folder=BEST if best else LATEST)
     try:
         restored_epoch, carry = checkpointer.restore(trainer.init, trainer.root_key(), epoch)
     finally:

@@ -17,7 +17,7 @@ from sourceseek_jax import distributed, observation
 from sourceseek_jax import replay as replay_lib
 from sourceseek_jax.agents.dqn.networks import make_policy
 from sourceseek_jax.agents.dqn.train import Trainer, make_train
-from sourceseek_jax.checkpoint import Checkpointer, CheckpointError
+from sourceseek_jax.checkpoint import BEST, Checkpointer, CheckpointError
 from sourceseek_jax.cli import PROG
 from sourceseek_jax.config import Config
 from sourceseek_jax.errors import report
@@ -182,8 +182,9 @@ def run_training(config: Config, run_dir: Path, resume: bool, progress: bool, in
     started = time.perf_counter()
     epoch_fn = trainer.compile_epoch(carry)
     say(f"compiled one epoch in {time.perf_counter() - started:.1f} s")
+    best = Checkpointer(run_dir, keep=1, folder=BEST) if config.train.eval_every_epochs else None
     epoch, diverged, last_good = _loop(
-        trainer, epoch_fn, carry, start_epoch, checkpointer, log_path, interrupt, progress and primary, began
+        trainer, epoch_fn, carry, start_epoch, (checkpointer, best), log_path, interrupt, progress and primary, began
     )
     if not primary:
         return EXIT_NONFINITE if diverged else 0
@@ -235,18 +236,24 @@ def _say_replay(config: Config, carry, say) -> None:
 
 
 def _loop(
-    trainer: Trainer, epoch_fn, carry, epoch: int, checkpointer, log_path: Path, interrupt, show: bool, began: float
+    trainer: Trainer, epoch_fn, carry, epoch: int, checkpointers, log_path: Path, interrupt, show: bool, began: float
 ):
     """Runs epochs until the last, a Ctrl-C or a non-finite learner; returns (epoch, diverged, last good epoch).
 
     Logs each epoch to ``log_path`` (process 0 only), with ``elapsed_s``
     since ``began`` and, every ``eval_every_epochs``, the validation rates;
     checkpoints every ``checkpoint_every_epochs``, at the end and on a
-    Ctrl-C.  A non-finite epoch is neither logged nor saved.
+    Ctrl-C.  ``checkpointers`` is (those, the best's or None): a validation
+    success above every earlier one of the run (with ``--num-seeds``, their
+    mean) also saves the carry as the best.  A non-finite epoch is neither
+    logged nor saved.
     """
     from tqdm import tqdm
 
     cfg = trainer.config.train
+    checkpointer, best = checkpointers
+    best_val = max((float(np.mean(r["val_success_rate"])) for r in read_metrics(log_path) if "val_success_rate" in r),
+                   default=-1.0)  # fmt: skip
     resumed_at = epoch * cfg.iterations_per_epoch * trainer.config.env.num_envs * cfg.num_seeds
     board = TensorBoard(log_path.parent, resumed_at or None) if distributed.is_primary() else None
     validate = make_validation(trainer) if cfg.eval_every_epochs else None
@@ -265,6 +272,11 @@ def _loop(
                 if validate is not None and epoch % cfg.eval_every_epochs == 0:
                     record.update(validation_record(validate, carry.train.params))
                     last_val = record["val_success_rate"]
+                    # Process 0's log decides, so every process saves (orbax's save is collective) or none.
+                    improved = distributed.is_primary() and float(np.mean(last_val)) > best_val
+                    if best is not None and distributed.any_process(improved):
+                        best_val = float(np.mean(last_val))
+                        best.save(epoch, carry)
                 record["elapsed_s"] = round(time.perf_counter() - began, 3)
                 log.write(json.dumps(record) + "\n")
                 log.flush()
@@ -287,6 +299,8 @@ def _loop(
     finally:
         bar.close()
         checkpointer.close()
+        if best is not None:
+            best.close()
         if board is not None:
             board.close()
     return epoch, False, None

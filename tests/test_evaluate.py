@@ -20,6 +20,7 @@ def test_eval_json_schema(tiny_run, tmp_path):
     report = json.loads((tmp_path / "r" / "eval.json").read_text())
     assert report["schema_version"] == 2 and report["episodes"] == 20
     assert report["split"] == "test" and report["num_seeds"] == 1
+    assert report["checkpoint"] == "latest" and report["checkpoint_epoch"] == 4
     assert report["env_overrides"] == {"num_trees": 5}
     searchers = {"random", "chemotaxis", "chemotaxis_avoid", "gradient", "ranging", "particle_filter", "oracle"}
     assert set(report["policies"]) == {"agent"} | searchers
@@ -147,6 +148,7 @@ def test_a_sweep_writes_a_table_and_a_plot_for_every_value(two_seed_run, capsys,
         (["--policies", "agent,infotaxis"], "infotaxis"),
         (["--sweep", "noise", "--signal-noise-std", "0.1"], "--signal-noise-std"),
         (["--sweep", "trees", "--arena-size-m", "20"], "--sweep trees"),
+        (["--checkpoint", "newest"], "--checkpoint"),
     ],
 )
 def test_bad_evaluate_input_is_one_line_and_exit_2(tiny_run, extra, needle, capsys):
@@ -164,3 +166,12 @@ def test_a_run_without_checkpoints_is_one_line_and_exit_2(tmp_path, capsys):
     (tmp_path / "r").mkdir()
     assert evaluate.main(["--run", str(tmp_path / "r")]) == 2
     assert "no checkpoints" in the_error_line(capsys, "evaluate")
+
+
+def test_best_of_a_run_that_never_validated_is_one_line_and_exit_2(tiny_run, tmp_path, capsys):
+    from sourceseek_jax import evaluate
+
+    shutil.copytree(tiny_run, tmp_path / "r", ignore=shutil.ignore_patterns("best"))
+    assert evaluate.main(["--run", str(tmp_path / "r"), "--checkpoint", "best"]) == 2
+    assert "--checkpoint best" in the_error_line(capsys, "evaluate")
+    assert not (tmp_path / "r" / "best").exists() and not (tmp_path / "r" / "eval.json").exists()

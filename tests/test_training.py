@@ -11,7 +11,7 @@ import pytest
 from sourceseek_jax import cli, launch, runs
 from sourceseek_jax.agents.dqn.networks import make_policy
 from sourceseek_jax.agents.dqn.train import make_train
-from sourceseek_jax.checkpoint import Checkpointer, trees_equal
+from sourceseek_jax.checkpoint import BEST, Checkpointer, trees_equal
 from sourceseek_jax.config import Config, EnvConfig, TrainConfig
 from sourceseek_jax.heldout import evaluate_policies
 from sourceseek_jax.training import EXIT_NONFINITE, TIMING_FIELDS, make_validation, read_metrics, run_training
@@ -60,6 +60,11 @@ def test_run_directory_contents(tiny_run):
     cfg = runs.load_run_config(tiny_run)
     assert rows[-1]["env_steps"] == 4 * cfg.train.iterations_per_epoch * cfg.env.num_envs
     assert Checkpointer(tiny_run).latest_epoch() == 4
+    # The carry of the best validation is kept apart: the first epoch with the highest success.
+    val = {r["epoch"]: r["val_success_rate"] for r in rows if "val_success_rate" in r}
+    best_epoch = max(val, key=lambda e: (val[e], -e))
+    assert Checkpointer(tiny_run, keep=1, folder=BEST).epochs() == [best_epoch]
+    assert runs.load_run(tiny_run, best=True).epoch == best_epoch
 
 
 def test_interrupted_and_resumed_run_matches_bit_for_bit(tiny_run, tmp_path):
