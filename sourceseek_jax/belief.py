@@ -170,8 +170,6 @@ def seed(
     """
     log_signal = jnp.log(jnp.maximum(signal, 1e-9))
     particles, heading, step = _seeded(_keys(key)[0], log_signal, pos, altitude, num_particles, model)
-    if not model.step_m[1] > 0:  # a standing source: the hypotheses do not walk
-        heading, step = jnp.zeros(num_particles), jnp.zeros(num_particles)
     log_weights = jnp.full(num_particles, -jnp.log(num_particles))
     return Belief(particles, log_weights, jnp.ones((), jnp.int32), heading, step)
 
@@ -235,8 +233,6 @@ def advance(
     kept = jnp.concatenate([particles, heading[:, None], step[:, None]], axis=-1)[picked]
     if fresh:
         ring, ring_heading, ring_step = _seeded(k_reseed, log_signal, pos, altitude, fresh, model)
-        if not walks:
-            ring_heading, ring_step = jnp.zeros(fresh), jnp.zeros(fresh)
         kept = jnp.concatenate([kept, jnp.concatenate([ring, ring_heading[:, None], ring_step[:, None]], -1)])
     drawn = kept[:, :2] + jitter
     particles = jnp.where(resample, drawn if bound is None else jnp.clip(drawn, -bound, bound), particles)
@@ -250,7 +246,8 @@ def advance(
 
 
 def _seeded(key, log_signal, pos, altitude, n: int, model: SensorModel):
-    """(n, 2) particles on the ring of ranges one reading allows, with walking headings and steps (n,) each."""
+    """(n, 2) particles on the ring of ranges one reading allows, with walking headings and steps (n,) each
+    (zeros for a standing source: its hypotheses do not walk)."""
     cfg = model.config
     k_noise, k_dim, k_which, k_angle = jax.random.split(key, 4)
     # Folded in, so the ring is the one a filter of a standing source draws.
@@ -264,5 +261,7 @@ def _seeded(key, log_signal, pos, altitude, n: int, model: SensorModel):
     angle = jax.random.uniform(k_angle, (n,), maxval=2 * jnp.pi)
     ring = pos + radius[:, None] * jnp.stack([jnp.cos(angle), jnp.sin(angle)], axis=-1)
     heading = jax.random.uniform(k_heading, (n,), maxval=2 * jnp.pi)
+    if not model.step_m[1] > 0:
+        return ring, jnp.zeros(n), jnp.zeros(n)
     step = jax.random.uniform(k_step, (n,), minval=model.step_m[0], maxval=model.step_m[1])
     return ring, heading, step

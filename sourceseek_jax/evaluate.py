@@ -183,14 +183,15 @@ def chosen_policies(text: str, flag: str) -> list[str]:
 
 def load_checked_run(args):
     """The run of ``--run``, and its worlds with the world flags applied; a ``UsageError`` for a non-run."""
+    from sourceseek_jax.checkpoint import BEST, LATEST
     from sourceseek_jax.errors import UsageError
     from sourceseek_jax.runs import load_run
 
     run_dir = Path(args.run)
-    if not (run_dir / "checkpoints").is_dir():
-        raise UsageError(f"--run {run_dir}: no checkpoints directory there")
-    if args.checkpoint == "best" and not (run_dir / "best").is_dir():
-        raise UsageError(f"--checkpoint best: {run_dir} has no best/ (it never validated: --eval-every 0)")
+    if not (run_dir / LATEST).is_dir():
+        raise UsageError(f"--run {run_dir}: no {LATEST} directory there")
+    if args.checkpoint == "best" and not (run_dir / BEST).is_dir():
+        raise UsageError(f"--checkpoint best: {run_dir} has no {BEST}/ (it never validated: --eval-every 0)")
     run = load_run(run_dir, best=args.checkpoint == "best")
     return run, dataclasses.replace(run.config.env, **world_overrides(args))
 

@@ -309,8 +309,9 @@ def particle_filter_policy(
     first reading seeds a ring of particles, later ones move them as the
     source may walk, weight them by the sensor model of the task's worst
     conditions and resample them when their effective size falls below
-    half, a share drawn afresh on the reading's ring).  Its own position comes from dead reckoning, as the ranging
-    searcher's, or from the observation where it holds one.  It explores
+    half, a share drawn afresh on the reading's ring).  Its own position
+    comes from dead reckoning, as the ranging searcher's, or from the
+    observation where it holds one.  It explores
     along one heading and then the perpendicular one for ``explore_steps``
     steps each, and then flies the free horizontal action that closes most
     of the gap to the posterior mean, with the oracle's avoidance.  The
