@@ -150,6 +150,24 @@ def world_overrides(args) -> dict:
     return {k.split(".", 1)[1]: v for k, v in vars(args).items() if k.startswith("env.")}
 
 
+def pinned_worlds(task: EnvConfig, overrides: dict) -> tuple[EnvConfig, dict]:
+    """``task``'s worlds with ``overrides`` applied, and the overrides in full.
+
+    A run's ``num_trees`` trunks stand in its largest arena, and a smaller
+    world keeps those inside it.  So an arena pinned no larger than that
+    (``--arena-size-m 40`` on a run drawn from 30-100 m) keeps the task's
+    density, as the world of that side the task draws does: ``num_trees``
+    scales with the area, unless it is given too.  A larger arena spreads the
+    run's trunks over it.  A ``ValueError`` names a value that does not fit.
+    """
+    overrides = dict(overrides)
+    if "arena_size_m" in overrides and "num_trees" not in overrides:
+        side = dataclasses.replace(task, arena_size_m=overrides["arena_size_m"]).largest_arena_m
+        if side < task.largest_arena_m:
+            overrides["num_trees"] = round(task.num_trees * (side / task.largest_arena_m) ** 2)
+    return dataclasses.replace(task, **overrides), overrides
+
+
 def policy_names() -> list[str]:
     """``agent`` and every searcher's name."""
     return ["agent", *baseline_policies(EnvConfig(num_trees=0))]
@@ -193,7 +211,7 @@ def load_checked_run(args):
     if args.checkpoint == "best" and not (run_dir / BEST).is_dir():
         raise UsageError(f"--checkpoint best: {run_dir} has no {BEST}/ (it never validated: --eval-every 0)")
     run = load_run(run_dir, best=args.checkpoint == "best")
-    return run, dataclasses.replace(run.config.env, **world_overrides(args))
+    return run, pinned_worlds(run.config.env, world_overrides(args))[0]
 
 
 def main(argv=None) -> int:
@@ -224,12 +242,13 @@ def main(argv=None) -> int:
             raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
         wanted = chosen_policies(args.policies, "--policies")
         run, env_config = load_checked_run(args)
-        run_dir, overrides = run.directory, world_overrides(args)
+        run_dir, given = run.directory, world_overrides(args)
+        overrides = pinned_worlds(run.config.env, given)[1]  # with what the given ones imply
         if args.sweep:
             field, values = SWEEPS[args.sweep]
-            if field in overrides:
+            if field in given:
                 raise UsageError(f"--sweep {args.sweep} varies --{field.replace('_', '-')}; do not also pin it")
-            sweep_configs = {v: _replaced(env_config, field, v, args.sweep) for v in values}
+            sweep_configs = {v: _replaced(run.config.env, {**given, field: v}, args.sweep) for v in values}
     except (UsageError, ValueError, CheckpointError) as err:
         return report(PROG, err)
 
@@ -283,10 +302,12 @@ def main(argv=None) -> int:
     return 0
 
 
-def _replaced(env_config: EnvConfig, field: str, value, sweep: str) -> EnvConfig:
+def _replaced(task: EnvConfig, overrides: dict, sweep: str) -> EnvConfig:
+    field, _ = SWEEPS[sweep]
     try:
-        return dataclasses.replace(env_config, **{field: value})
+        return pinned_worlds(task, overrides)[0]
     except ValueError as err:
+        value = overrides[field]
         raise ValueError(f"--sweep {sweep}: {field}={value:g} does not fit this run's worlds: {err}") from None
 
 

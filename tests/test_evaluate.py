@@ -175,3 +175,24 @@ def test_best_of_a_run_that_never_validated_is_one_line_and_exit_2(tiny_run, tmp
     assert evaluate.main(["--run", str(tmp_path / "r"), "--checkpoint", "best"]) == 2
     assert "--checkpoint best" in the_error_line(capsys, "evaluate")
     assert not (tmp_path / "r" / "best").exists() and not (tmp_path / "r" / "eval.json").exists()
+
+
+def test_a_pinned_arena_keeps_the_runs_trunk_density():
+    from sourceseek_jax import evaluate
+    from sourceseek_jax.config import EnvConfig
+
+    task = EnvConfig(arena_size_m=(30.0, 100.0), num_trees=120)  # 120 trunks stand in the 100 m arena
+    worlds, overrides = evaluate.pinned_worlds(task, {"arena_size_m": (40.0, 40.0)})
+    assert worlds.arena_size_m == (40.0, 40.0) and worlds.num_trees == 19  # 120 * 0.4^2 = 19.2
+    assert overrides == {"arena_size_m": (40.0, 40.0), "num_trees": 19}  # what eval.json reports
+    assert evaluate.pinned_worlds(task, {"arena_size_m": (50.0, 60.0)})[0].num_trees == 43  # by the largest
+    assert evaluate.pinned_worlds(task, {"arena_size_m": (40.0, 40.0), "num_trees": 5})[0].num_trees == 5  # given
+    assert evaluate.pinned_worlds(task, {"signal_noise_std": (0.1, 0.1)})[0].num_trees == 120
+    # A larger arena than the run's spreads its trunks: the default task's 40 over 100 m.
+    assert evaluate.pinned_worlds(EnvConfig(), {"arena_size_m": (100.0, 100.0)})[0].num_trees == 40
+    # The sweep pins each of its values the same way.
+    assert [evaluate._replaced(task, {"arena_size_m": v}, "arena").num_trees for v in (40.0, 60.0, 100.0)] == [
+        19,
+        43,
+        120,
+    ]
