@@ -385,6 +385,12 @@ class TrainConfig:
     )
     eps_min: float = param(0.02, "least epsilon", within(0, 1))
     eps_stop_decay: float = param(2000.0, "eps = max(eps_min, eps_max - (iteration + 1) / eps_stop_decay)", above(0))
+    explore_guide: float = param(
+        0.0,
+        "share of the exploratory actions that fly toward the onboard filter's estimate "
+        "(agents.baselines.belief_policy) instead of a uniform one; needs belief_particles > 0",
+        within(0, 1),
+    )
     reward_scale: float = param(0.01, "learning reward = reward_scale * task reward + shaping", above(0))
     distance_shaping: float = param(
         0.1,
@@ -433,6 +439,9 @@ class Config:
     train: TrainConfig = dataclasses.field(default_factory=TrainConfig)
 
     def __post_init__(self):
+        if self.train.explore_guide > 0 and not self.env.belief_particles:
+            guide = self.train.explore_guide
+            raise ValueError(f"explore_guide must be 0 without the onboard filter (belief_particles=0), got {guide!r}")
         need = (self.train.n_step + 2) * self.env.num_envs
         if self.replay_rows < self.train.n_step + 2:
             raise ValueError(

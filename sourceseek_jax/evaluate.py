@@ -169,8 +169,8 @@ def pinned_worlds(task: EnvConfig, overrides: dict) -> tuple[EnvConfig, dict]:
 
 
 def policy_names() -> list[str]:
-    """``agent`` and every searcher's name."""
-    return ["agent", *baseline_policies(EnvConfig(num_trees=0))]
+    """``agent`` and every searcher's name (``belief`` flies only where the run keeps an onboard filter)."""
+    return ["agent", *baseline_policies(EnvConfig(num_trees=0, belief_particles=1))]
 
 
 def add_run_flags(parser, split_help: str) -> None:

@@ -6,8 +6,14 @@ import numpy as np
 import pytest
 
 from sourceseek_jax import belief, observation
-from sourceseek_jax.actions import HORIZONTAL
-from sourceseek_jax.agents.baselines import fit_source, gradient_policy, particle_filter_policy, ranging_policy
+from sourceseek_jax.actions import HORIZONTAL, NAMES
+from sourceseek_jax.agents.baselines import (
+    belief_policy,
+    fit_source,
+    gradient_policy,
+    particle_filter_policy,
+    ranging_policy,
+)
 from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.env import SourceSeekEnv
 from sourceseek_jax.heldout import eval_keys, evaluate_policies
@@ -44,6 +50,29 @@ def test_gradient_keeps_a_rising_heading_and_probes_sideways_when_it_falls():
     assert headings[5] == (first + 1) % 4
     # That side falls too: the other side, then back.
     assert headings[8] == (first + 3) % 4
+
+
+def test_the_belief_follower_flies_toward_the_estimate_and_around_a_trunk():
+    cfg = EnvConfig(num_trees=0, belief_particles=16)
+    lay = observation.layout(cfg)
+    policy = belief_policy(cfg)
+    act = jax.jit(lambda obs: policy.act((), obs, jax.random.key(0))[0])
+
+    def obs_of(bearing, blocked_degrees=None):
+        obs = np.zeros(observation.size(cfg), np.float32)
+        obs[lay["depth"]] = 1.0  # every ray at its full range
+        obs[lay["belief"].start : lay["belief"].start + 2] = bearing  # the unit vector to the estimate
+        if blocked_degrees is not None:  # a trunk 1 m away on that bearing, on the middle ring
+            a = round(blocked_degrees / 360 * cfg.depth_azimuths) % cfg.depth_azimuths
+            ray = lay["depth"].start + a * cfg.depth_elevations + cfg.depth_elevations // 2
+            obs[ray] = 1.0 / cfg.depth_max_range_m
+        return jnp.asarray(obs)
+
+    assert NAMES[int(act(obs_of((0.6, -0.8))))] == "-y"  # the axis that closes most of the gap
+    assert NAMES[int(act(obs_of((-0.9, 0.44))))] == "-x"
+    assert NAMES[int(act(obs_of((0.6, -0.8), blocked_degrees=270)))] == "+x"  # -y blocked: the next best
+    with pytest.raises(ValueError, match="belief_particles"):
+        belief_policy(CFG)  # no onboard filter to follow
 
 
 @pytest.mark.float_sensitive

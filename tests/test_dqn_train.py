@@ -57,6 +57,29 @@ def test_act_is_greedy_at_eps_0_and_uniform_at_eps_1(small):
     assert counts.min() > 4000 / 7 * 0.8
 
 
+def test_a_guide_takes_its_share_of_the_exploratory_actions(small):
+    from sourceseek_jax.agents.policy import memoryless
+
+    cfg, net, params = small
+    obs = jax.random.uniform(jax.random.key(2), (4000, observation.size(cfg.env)), minval=0.1)
+    guide = memoryless(lambda o, key: jnp.int32(5))  # always "-z"
+    key = jax.random.key(3)
+    plain = jax.jit(make_act(net))
+    # Every exploratory action is the guide's; none when greedy.
+    np.testing.assert_array_equal(jax.jit(make_act(net, guide, 1.0))(params, obs, key, 1.0), 5)
+    np.testing.assert_array_equal(
+        jax.jit(make_act(net, guide, 1.0))(params, obs, key, 0.0), plain(params, obs, key, 0.0)
+    )
+    # A share of 0 is the plain epsilon-greedy act, draw for draw.
+    np.testing.assert_array_equal(
+        jax.jit(make_act(net, guide, 0.0))(params, obs, key, 1.0), plain(params, obs, key, 1.0)
+    )
+    # Half of them: the guide's action gets 1/2 + 1/2 * 1/7 of the draws, each other one 1/14.
+    counts = np.bincount(np.asarray(jax.jit(make_act(net, guide, 0.5))(params, obs, key, 1.0)), minlength=7) / 4000
+    assert counts[5] == pytest.approx(0.5 + 0.5 / 7, abs=0.03)
+    assert np.all(np.abs(np.delete(counts, 5) - 0.5 / 7) < 0.02)
+
+
 def test_target_network_updates_every_period(small):
     cfg, net, params = small
     opt = make_optimizer(cfg.train)

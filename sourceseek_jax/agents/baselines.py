@@ -347,6 +347,28 @@ def particle_filter_policy(
     return FunctionPolicy(init=init, act=act)
 
 
+def belief_policy(config: EnvConfig) -> FunctionPolicy:
+    """Flies the free horizontal action that closes most of the gap to the onboard filter's estimate.
+
+    Memoryless: it reads the ``belief`` term of the observation (the env
+    keeps the filter, ``belief_particles`` > 0), so it sees exactly what the
+    agent sees, and avoids trunks as the oracle does.  It is the guide of
+    ``TrainConfig.explore_guide``: exploration that searches instead of
+    wandering.
+    """
+    if not config.belief_particles:
+        raise ValueError("belief_policy reads the belief observation term: belief_particles must be > 0")
+    lay = observation.layout(config)
+    horizontal = jnp.asarray(HORIZONTAL)
+
+    def act(obs, key):
+        bearing = obs[lay["belief"]][:2]  # the unit vector to the estimate (zero while it is here)
+        free = horizontal_clearance(obs, config) >= _CLEARANCE_M
+        return horizontal[_toward(bearing, free)].astype(jnp.int32)
+
+    return memoryless(act)
+
+
 def oracle_policy(config: EnvConfig) -> FunctionPolicy:
     """Knows the source: flies the horizontal axis that closes most of the gap, with avoidance."""
     horizontal = jnp.asarray(HORIZONTAL)
@@ -361,13 +383,16 @@ def oracle_policy(config: EnvConfig) -> FunctionPolicy:
 
 def baseline_policies(config: EnvConfig, task: EnvConfig | None = None) -> dict[str, FunctionPolicy]:
     """Every classical searcher, by name, for worlds of ``config``; those that model the
-    sensor assume ``task``'s ranges (default: ``config``'s), as ``SourceSeekEnv`` does."""
-    return {
+    sensor assume ``task``'s ranges (default: ``config``'s), as ``SourceSeekEnv`` does.
+    ``belief`` only where the drone keeps an onboard filter (``belief_particles`` > 0)."""
+    policies = {
         "random": random_policy(config),
         "chemotaxis": chemotaxis_policy(config),
         "chemotaxis_avoid": chemotaxis_policy(config, avoid=True),
         "gradient": gradient_policy(config),
         "ranging": ranging_policy(config),
         "particle_filter": particle_filter_policy(config, task=task),
+        "belief": belief_policy(config) if config.belief_particles else None,
         "oracle": oracle_policy(config),
     }
+    return {name: policy for name, policy in policies.items() if policy is not None}

@@ -23,8 +23,10 @@ from sourceseek_jax import replay as replay_lib
 from sourceseek_jax import reward as reward_lib
 from sourceseek_jax import sharding as sharding_lib
 from sourceseek_jax.actions import NUM_ACTIONS
+from sourceseek_jax.agents.baselines import belief_policy
 from sourceseek_jax.agents.dqn.losses import make_loss
 from sourceseek_jax.agents.dqn.networks import QNetwork, make_network
+from sourceseek_jax.agents.policy import Policy
 from sourceseek_jax.config import Config, TrainConfig
 from sourceseek_jax.env import EnvState, SourceSeekEnv
 from sourceseek_jax.wrappers import AutoResetVecEnv
@@ -79,8 +81,13 @@ def soft_update(target: dict, online: dict, tau: float) -> dict:
 
 
 # Factories ---------------------------------------------------------------------
-def make_act(network: QNetwork) -> Callable:
-    """``act(params, obs, key, eps) -> actions``: epsilon-greedy over a batch."""
+def make_act(network: QNetwork, guide: Policy | None = None, guide_share: float = 0.0) -> Callable:
+    """``act(params, obs, key, eps) -> actions``: epsilon-greedy over a batch.
+
+    With a memoryless ``guide`` policy, ``guide_share`` of the exploratory
+    actions are the guide's instead of uniform ones (``explore_guide``).
+    """
+    guided = guide is not None and guide_share > 0
 
     def act(params, obs, key, eps):
         q = network.apply(params, obs)
@@ -88,6 +95,12 @@ def make_act(network: QNetwork) -> Callable:
         k_explore, k_random = jax.random.split(key)
         explore = jax.random.uniform(k_explore, greedy.shape) < eps
         random_actions = jax.random.randint(k_random, greedy.shape, 0, NUM_ACTIONS)
+        if guided:
+            k_share, k_guide = jax.random.split(jax.random.fold_in(key, 1))
+            keys = jax.random.split(k_guide, greedy.shape[0])
+            guide_actions = jax.vmap(lambda o, k: guide.act((), o, k)[0])(obs, keys)
+            use_guide = jax.random.uniform(k_share, greedy.shape) < guide_share
+            random_actions = jnp.where(use_guide, guide_actions, random_actions)
         return jnp.where(explore, random_actions, greedy).astype(jnp.int32)
 
     return act
@@ -124,7 +137,8 @@ def make_iteration(
     ``sample`` draws the batches (``sharding.sampler`` gives the per-device one).
     """
     cfg = config.train
-    act = make_act(network)
+    guide = belief_policy(config.env) if cfg.explore_guide > 0 else None
+    act = make_act(network, guide, cfg.explore_guide)
     update = make_update_step(cfg, network, optimizer)
 
     def learn(train: TrainState, replay: replay_lib.ReplayState, key: jax.Array):
