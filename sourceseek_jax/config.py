@@ -473,8 +473,9 @@ FIELD_TASK = {
 
 
 def field_config() -> Config:
-    """The ``field`` preset: the realistic task (``FIELD_TASK``) with the default learner."""
-    return Config(env=EnvConfig(**FIELD_TASK), train=TrainConfig())
+    """The ``field`` preset: the realistic task (``FIELD_TASK``) with the default learner, half of
+    whose exploration follows the onboard filter's estimate (``explore_guide``)."""
+    return Config(env=EnvConfig(**FIELD_TASK), train=TrainConfig(explore_guide=0.5))
 
 
 def seed_config() -> Config:
