@@ -2,12 +2,19 @@
 
 import shutil
 
+import pytest
+
 from sourceseek_jax import runs
 from sourceseek_jax.agents.dqn.train import make_train
 from sourceseek_jax.checkpoint import Checkpointer, trees_equal
 
 
 # Corrupt checkpoints and the disk -----------------------------------------------------
+# A restore that fails on a corrupt file can leave tensorstore reads in flight whose
+# callbacks land on the event loop orbax has already closed ("Event loop is closed",
+# raised where nobody can catch it).  That race is theirs and harmless here: what this
+# test checks (the fallback, the restored values, the warning) is asserted below.
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 def test_corrupt_newest_checkpoint_falls_back_to_the_previous_one(tiny_run, tmp_path, capsys):
     run_dir = tmp_path / "c"
     shutil.copytree(tiny_run, run_dir)  # checkpoints after epochs 2 and 4
