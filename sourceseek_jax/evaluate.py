@@ -200,7 +200,8 @@ def chosen_policies(text: str, flag: str) -> list[str]:
 
 
 def load_checked_run(args):
-    """The run of ``--run``, and its worlds with the world flags applied; a ``UsageError`` for a non-run."""
+    """The run of ``--run``, its worlds with the world flags applied and those overrides in full
+    (``pinned_worlds``); a ``UsageError`` for a non-run."""
     from sourceseek_jax.checkpoint import BEST, LATEST
     from sourceseek_jax.errors import UsageError
     from sourceseek_jax.runs import load_run
@@ -211,7 +212,7 @@ def load_checked_run(args):
     if args.checkpoint == "best" and not (run_dir / BEST).is_dir():
         raise UsageError(f"--checkpoint best: {run_dir} has no {BEST}/ (it never validated: --eval-every 0)")
     run = load_run(run_dir, best=args.checkpoint == "best")
-    return run, pinned_worlds(run.config.env, world_overrides(args))[0]
+    return (run, *pinned_worlds(run.config.env, world_overrides(args)))
 
 
 def main(argv=None) -> int:
@@ -241,9 +242,8 @@ def main(argv=None) -> int:
         if args.episodes < 1:
             raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
         wanted = chosen_policies(args.policies, "--policies")
-        run, env_config = load_checked_run(args)
+        run, env_config, overrides = load_checked_run(args)
         run_dir, given = run.directory, world_overrides(args)
-        overrides = pinned_worlds(run.config.env, given)[1]  # with what the given ones imply
         if args.sweep:
             field, values = SWEEPS[args.sweep]
             if field in given:

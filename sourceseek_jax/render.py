@@ -118,7 +118,7 @@ def main(argv=None) -> int:
             import imageio  # noqa: F401
         except ImportError:
             raise UsageError("writing videos needs imageio: pip install -e '.[render]'") from None
-        run, env_config = load_checked_run(args)
+        run, env_config, _ = load_checked_run(args)
     except (UsageError, ValueError, CheckpointError) as err:
         return report(PROG, err)
     return _render(args, run, env_config, wanted)
