@@ -196,41 +196,27 @@ def evaluate_policies(
 def fly_all(env: SourceSeekEnv, policies: dict[str, Policy], keys: jax.Array, record_path: bool = False) -> dict:
     """``rollout`` of every policy in the worlds of ``keys``, fetched to the host, by name.
 
-    Policies whose memories have the same structure and shapes share one compiled
-    rollout: the policy is picked by an index (``lax.switch``), so the world's
-    step, most of the program, compiles once per memory structure rather than
-    once per policy.
+    Every policy shares one compiled rollout: the policy is picked by an index
+    (``lax.switch``) and the memory carried is every policy's own, side by side,
+    so the world's step, most of the program, compiles once however many
+    policies fly.
     """
-    groups: dict = {}
-    for name, policy in policies.items():
-        memory = jax.eval_shape(policy.init, keys[0])
-        layout = (jax.tree.structure(memory), tuple((x.shape, x.dtype) for x in jax.tree.leaves(memory)))
-        groups.setdefault(layout, []).append(name)
-    results = {}
-    for names in groups.values():
-        run = jax.jit(
-            lambda keys, index, names=names: rollout(
-                env, _switched([policies[n] for n in names], index), keys, record_path
-            )
-        )
-        for i, name in enumerate(names):
-            results[name] = jax.device_get(run(keys, jnp.int32(i)))
-    return {name: results[name] for name in policies}
+    names = list(policies)
+    run = jax.jit(lambda keys, index: rollout(env, _switched([policies[n] for n in names], index), keys, record_path))
+    return {name: jax.device_get(run(keys, jnp.int32(i))) for i, name in enumerate(names)}
 
 
 def _switched(policies: list[Policy], index: jax.Array) -> FunctionPolicy:
-    """One policy that acts as ``policies[index]`` (their memories share one structure)."""
+    """One policy that acts as ``policies[index]``; its memory holds each policy's, in order."""
 
-    def act(memory, state, key):
-        def branch(p):
-            def run(memory, state, key):
-                action, memory = p.act(memory, what_it_sees(p, state), key)
-                return jnp.asarray(action, jnp.int32), memory
+    def branch(i: int, p: Policy):
+        def run(memories, state, key):
+            action, memory = p.act(memories[i], what_it_sees(p, state), key)
+            return jnp.asarray(action, jnp.int32), (*memories[:i], memory, *memories[i + 1 :])
 
-            return run
+        return run
 
-        return jax.lax.switch(index, [branch(p) for p in policies], memory, state, key)
+    def act(memories, state, key):
+        return jax.lax.switch(index, [branch(i, p) for i, p in enumerate(policies)], memories, state, key)
 
-    return FunctionPolicy(
-        init=lambda key: jax.lax.switch(index, [p.init for p in policies], key), act=act, privileged=True
-    )
+    return FunctionPolicy(init=lambda key: tuple(p.init(key) for p in policies), act=act, privileged=True)

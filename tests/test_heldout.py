@@ -9,7 +9,7 @@ from sourceseek_jax.agents.baselines import baseline_policies
 from sourceseek_jax.agents.policy import what_it_sees
 from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.env import SourceSeekEnv
-from sourceseek_jax.heldout import SPLITS, by_condition, eval_keys, rollout, summarize, wilson_interval
+from sourceseek_jax.heldout import SPLITS, by_condition, eval_keys, fly_all, rollout, summarize, wilson_interval
 
 
 @pytest.mark.float_sensitive
@@ -122,6 +122,21 @@ def test_rollout_outcomes_are_consistent():
     assert set(np.unique(outcome)) <= {0, 1, 2}
     assert np.all(steps[outcome == 2] == np.minimum(40, steps.max()))  # timeouts ran to the horizon
     assert np.all(steps >= 1) and np.all(np.asarray(result["path_length_m"]) > 0)
+
+
+@pytest.mark.float_sensitive
+def test_a_policy_flies_the_same_beside_others_with_other_memories():
+    # fly_all compiles one rollout for all of them (lax.switch on the policy, every memory carried).
+    cfg = EnvConfig(max_episode_steps=40)
+    env = SourceSeekEnv(cfg)
+    policies = baseline_policies(cfg)
+    keys = eval_keys("val", 0, 32)
+    together = fly_all(env, {name: policies[name] for name in ("oracle", "gradient")}, keys)
+    alone = jax.device_get(jax.jit(lambda k: rollout(env, policies["gradient"], k))(keys))  # its memory alone
+    np.testing.assert_array_equal(together["gradient"]["outcome"], alone["outcome"])
+    np.testing.assert_array_equal(together["gradient"]["steps"], alone["steps"])
+    np.testing.assert_allclose(together["gradient"]["path_length_m"], alone["path_length_m"], rtol=1e-5)
+    assert not np.array_equal(together["gradient"]["steps"], together["oracle"]["steps"])  # each flew its own
 
 
 def _key_set(keys):
