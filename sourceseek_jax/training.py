@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import time
@@ -49,6 +50,7 @@ def _value(x):
     return clean.tolist() if x.ndim else (float(x) if np.isfinite(x) else None)
 
 
+@functools.lru_cache(maxsize=8)
 def make_validation(trainer: Trainer):
     """The learning curve's measurement, compiled once: ``params -> (success rate, collision rate)``.
 

@@ -10,6 +10,7 @@ only to log, show progress and checkpoint.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 
 import jax
@@ -184,7 +185,7 @@ def make_iteration(
     return iteration
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True)
 class Trainer:
     """The pieces of one training run, built from a config by ``make_train``."""
 
@@ -247,8 +248,13 @@ def summarize_epoch(metrics: dict) -> dict:
     return out
 
 
+@functools.lru_cache(maxsize=8)
 def make_train(config: Config, mesh: Mesh | None = None) -> Trainer:
     """Builds the pure functions of a run.
+
+    The same (frozen) config and mesh give the same ``Trainer``: a process that
+    asks twice (a resume after a run, evaluations, the tests) traces each of its
+    programs once, as ``jit`` caches traces by function.
 
     With a ``mesh`` the world axis is split over its devices
     (``sourceseek_jax.sharding``); the functions compute the same thing.
