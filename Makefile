@@ -11,7 +11,7 @@ $(VENV)/.installed: pyproject.toml
 	$(PY) -m pip install -q -e '.[dev]'
 	touch $@
 
-.PHONY: install train test test-isa check-wheel lint bench bench-peer soak evaluate
+.PHONY: install train test test-isa test-xla-default check-wheel lint bench bench-peer soak evaluate
 install: $(VENV)/.installed
 
 train: $(VENV)/.installed
@@ -27,13 +27,18 @@ test: $(VENV)/.installed
 # the instruction set.  This reruns the tests whose assertions depend on learned
 # values or float rounding (marker float_sensitive) with XLA held to SSE4.2, AVX2
 # and, where this CPU has it, AVX-512, so a threshold that only holds on one
-# machine shows up here rather than on someone else's.
+# machine shows up here rather than on someone else's.  The suite compiles with
+# faster-compiling XLA flags (tests/conftest.py); test-xla-default reruns the same
+# tests with XLA's own flags, as train.py compiles.
 ISAS := SSE4_2 AVX2 $(if $(shell grep -qw avx512f /proc/cpuinfo 2>/dev/null && echo y),AVX512)
 test-isa: $(VENV)/.installed
 	@set -e; for isa in $(ISAS); do \
 	  echo "== XLA_FLAGS=--xla_cpu_max_isa=$$isa"; \
 	  XLA_FLAGS=--xla_cpu_max_isa=$$isa $(PY) -m pytest -q $(XDIST) -m float_sensitive; \
 	done
+
+test-xla-default: $(VENV)/.installed
+	SOURCESEEK_TEST_XLA=default $(PY) -m pytest -q $(XDIST) -m float_sensitive
 
 # A plain (non-editable) install: the wheel, in a fresh venv, used from outside the checkout.
 check-wheel: $(VENV)/.installed

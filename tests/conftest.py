@@ -6,6 +6,20 @@ import tempfile
 if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2").strip()
 
+# Tests compile far more than they run (a tiny training program: 14 s to compile, 10 ms
+# an epoch), so the suite compiles with XLA's CPU fusion emitters off and LLVM at -O1:
+# about 40% less compile time, about the same run time (docs/testing.md).  Float
+# results follow these flags as they follow the instruction set; make test-isa runs the
+# float-sensitive tests with them under each instruction set, and make test-xla-default
+# runs them with XLA's own settings, the ones train.py compiles with.
+TEST_COMPILE_FLAGS = ("--xla_cpu_use_fusion_emitters=false", "--xla_backend_optimization_level=1")
+if os.environ.get("SOURCESEEK_TEST_XLA", "fast") == "fast":
+    _flags = os.environ.get("XLA_FLAGS", "")
+    _more = [f for f in TEST_COMPILE_FLAGS if f.split("=")[0] not in _flags]
+    os.environ["XLA_FLAGS"] = " ".join([_flags, *_more]).strip()
+elif os.environ["SOURCESEEK_TEST_XLA"] != "default":
+    raise SystemExit(f"SOURCESEEK_TEST_XLA: 'fast' or 'default', got {os.environ['SOURCESEEK_TEST_XLA']!r}")
+
 # One persistent compilation cache for the whole test run: the pytest process sets it
 # before the xdist workers start, so they and every training subprocess a test starts
 # inherit it, and a program that several tests (or processes) build compiles once.

@@ -135,8 +135,9 @@ def test_update_is_seed_on_the_first_reading_and_advance_after():
     by_update = update(belief_lib.empty(64), k1, pos, 2.0, signal, model, bound)
     seeded = jax.jit(belief_lib.seed, static_argnums=(0, 5))(64, k1, pos, 2.0, signal, model)
     assert int(seeded.count) == 1 and jnp.allclose(jnp.exp(seeded.log_weights).sum(), 1.0)
+    # Two programs: XLA may round them differently in the last bit.
     for a, b in zip(jax.tree.leaves(by_update), jax.tree.leaves(seeded), strict=True):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6, atol=1e-6)
     moved = pos + 1.0
     by_update = update(by_update, k2, moved, 2.0, 0.9 * signal, model, bound)
     advanced = jax.jit(belief_lib.advance, static_argnums=5)(seeded, k2, moved, 2.0, 0.9 * signal, model, bound)

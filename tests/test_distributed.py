@@ -77,7 +77,11 @@ def _free_port() -> int:
 @pytest.mark.skipif(len(jax.devices()) < 2, reason="the single-process reference needs two XLA devices")
 def test_two_processes_on_loopback_train_and_their_checkpoint_restores_in_one_process(tmp_path):
     coordinator = f"127.0.0.1:{_free_port()}"
-    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}  # one host device per process, from --devices
+    # One host device per process, from --devices; the suite's other XLA flags (the
+    # compiler's, the instruction set of make test-isa) as in this process, whose
+    # reference run below must be the same program.
+    flags = [f for f in os.environ.get("XLA_FLAGS", "").split() if "host_platform_device_count" not in f]
+    env = {**os.environ, "XLA_FLAGS": " ".join(flags)}
     args = SMALL + ["--runs-dir", str(tmp_path), "--run-name", "mp", "--devices", "1", "--coordinator", coordinator]
     pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE}
     procs = [
