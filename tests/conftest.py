@@ -52,15 +52,20 @@ def pytest_unconfigure(config):
 #: Test files by how long they take on 2 cores (slowest first; the rest follow in name
 #: order).  ``make test`` has pytest-xdist hand out whole files in collection order
 #: (``--dist loadfile --no-loadscope-reorder``): starting with the long ones keeps both
-#: workers busy to the end instead of leaving one to finish a long file alone.
+#: workers busy to the end instead of leaving one to finish a long file alone.  The
+#: second file shares no program with the first, whose ``tiny_run`` compiles the tiny
+#: run's programs: the files after it load those from the cache instead of compiling
+#: them a second time at once on the other worker.
 SLOW_FILES = (
     "test_training.py",
+    "test_baselines.py",
     "test_distributed.py",
+    "test_reliability.py",
     "test_sharding.py",
     "test_evaluate.py",
     "test_heldout.py",
-    "test_reliability.py",
     "test_wrappers.py",
+    "test_render.py",
     "test_cli.py",
     "test_gym_env.py",
     "test_replay.py",
