@@ -72,7 +72,8 @@ def test_kill_9_at_random_moments_then_resume_matches_an_uninterrupted_run(tmp_p
         kills += 1
         args = ["--resume", str(run_dir), "--no-progress"]
     assert kills >= 2
-    assert _train(["--resume", str(run_dir), "--no-progress"], stdout=subprocess.DEVNULL).wait(timeout=600) == 0
+    # The last resume may run here: what it reads is only what the killed processes left.
+    assert launch.main(["--resume", str(run_dir), "--no-progress"]) == 0
     a, b = runs.load_run(tmp_path / "full"), runs.load_run(run_dir)
     assert a.epoch == b.epoch == EPOCHS
     assert trees_equal(a.carry, b.carry)
