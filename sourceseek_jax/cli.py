@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import difflib
+import functools
 import typing
 
 from sourceseek_jax.config import PRESETS, Config, EnvConfig, TrainConfig
@@ -66,8 +67,13 @@ def _parse_bool(text: str) -> bool:
     raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
 
 
+@functools.cache
+def _type_hints(cls) -> dict:
+    return typing.get_type_hints(cls)  # evaluates every annotation of the class: once, not per field
+
+
 def _field_type(cls, field: dataclasses.Field):
-    hint = typing.get_type_hints(cls)[field.name]
+    hint = _type_hints(cls)[field.name]
     if hint is bool:
         return _parse_bool, "BOOL"
     if typing.get_origin(hint) is tuple and typing.get_args(hint) == (float, float):
