@@ -78,10 +78,21 @@ def _rejected(argv: list[str]) -> str | None:
     """The one-line error the CLI gives for ``argv``, or None when it accepts it."""
     try:
         config, _ = cli.parse_args(argv)
-        launch.check_scene(config)
     except errors.UsageError as err:
         return str(err)
-    return None
+    # launch.check_scene reads only these two fields, and loading the scene for MJX is
+    # most of the time of checking a command line: once per pair.
+    where = (config.env.scene_path, config.env.physics_dt_s)
+    if where not in _SCENE_PROBLEMS:
+        try:
+            launch.check_scene(config)
+            _SCENE_PROBLEMS[where] = None
+        except errors.UsageError as err:
+            _SCENE_PROBLEMS[where] = str(err)
+    return _SCENE_PROBLEMS[where]
+
+
+_SCENE_PROBLEMS: dict = {}
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
