@@ -6,13 +6,16 @@ import tempfile
 if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2").strip()
 
-# Tests compile far more than they run (a tiny training program: 14 s to compile, 10 ms
-# an epoch), so the suite compiles with XLA's CPU fusion emitters off and LLVM at -O1:
-# about 40% less compile time, about the same run time (docs/testing.md).  Float
-# results follow these flags as they follow the instruction set; make test-isa runs the
-# float-sensitive tests with them under each instruction set, and make test-xla-default
-# runs them with XLA's own settings, the ones train.py compiles with.
-TEST_COMPILE_FLAGS = ("--xla_cpu_use_fusion_emitters=false", "--xla_backend_optimization_level=1")
+# Tests compile far more than they run (the tiny run's epoch: 14 s to compile, 10 ms to
+# run), so the suite compiles with XLA's CPU fusion emitters off and LLVM at -O0: the
+# epoch compiles in half the time, and programs run about 1.7x slower, which only the
+# few tests that run long notice; those compile their long program with RUN_BOUND
+# (-O1, about as fast as XLA's defaults).  Float results follow these flags as they
+# follow the instruction set: make test-isa runs the float-sensitive tests with them
+# under each instruction set, and make test-xla-default (SOURCESEEK_TEST_XLA=default)
+# runs those tests with XLA's own settings, the ones train.py compiles with.
+TEST_COMPILE_FLAGS = ("--xla_cpu_use_fusion_emitters=false", "--xla_backend_optimization_level=0")
+RUN_BOUND = {"xla_backend_optimization_level": 1} if os.environ.get("SOURCESEEK_TEST_XLA", "fast") == "fast" else None
 if os.environ.get("SOURCESEEK_TEST_XLA", "fast") == "fast":
     _flags = os.environ.get("XLA_FLAGS", "")
     _more = [f for f in TEST_COMPILE_FLAGS if f.split("=")[0] not in _flags]

@@ -16,7 +16,7 @@ from sourceseek_jax.config import Config, EnvConfig, TrainConfig
 from sourceseek_jax.heldout import evaluate_policies
 from sourceseek_jax.training import EXIT_NONFINITE, TIMING_FIELDS, make_validation, read_metrics, run_training
 
-from .conftest import TINY_ARGV, TINY_RUN_ARGV, extend_run, tiny_config
+from .conftest import RUN_BOUND, TINY_ARGV, TINY_RUN_ARGV, extend_run, tiny_config
 
 
 class _StopAfter:
@@ -165,7 +165,7 @@ EASY = Config(
 @pytest.mark.float_sensitive
 def test_learns_an_easy_world_to_at_least_95_percent():
     trainer = make_train(EASY)
-    carry, _ = jax.jit(trainer.train)(trainer.root_key())
+    carry, _ = jax.jit(trainer.train, compiler_options=RUN_BOUND)(trainer.root_key())
     rows = evaluate_policies(EASY.env, {"agent": make_policy(trainer.network, carry.train.params)}, 200, 0)
     assert rows["agent"]["success_rate"] >= 0.95, rows["agent"]
 
