@@ -15,8 +15,9 @@ if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", "")
 # under each instruction set, and make test-xla-default (SOURCESEEK_TEST_XLA=default)
 # runs those tests with XLA's own settings, the ones train.py compiles with.
 TEST_COMPILE_FLAGS = ("--xla_cpu_use_fusion_emitters=false", "--xla_backend_optimization_level=0")
-RUN_BOUND = {"xla_backend_optimization_level": 1} if os.environ.get("SOURCESEEK_TEST_XLA", "fast") == "fast" else None
-if os.environ.get("SOURCESEEK_TEST_XLA", "fast") == "fast":
+_FAST = os.environ.get("SOURCESEEK_TEST_XLA", "fast") == "fast"
+RUN_BOUND = {"xla_backend_optimization_level": 1} if _FAST else None
+if _FAST:
     _flags = os.environ.get("XLA_FLAGS", "")
     _more = [f for f in TEST_COMPILE_FLAGS if f.split("=")[0] not in _flags]
     os.environ["XLA_FLAGS"] = " ".join([_flags, *_more]).strip()

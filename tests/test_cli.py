@@ -74,6 +74,9 @@ def _candidates(cls, field) -> st.SearchStrategy[str]:
     return st.one_of(junk, st.text(max_size=12))
 
 
+_SCENE_PROBLEMS: dict = {}  # (scene path, time step) -> launch.check_scene's error or None
+
+
 def _rejected(argv: list[str]) -> str | None:
     """The one-line error the CLI gives for ``argv``, or None when it accepts it."""
     try:
@@ -90,9 +93,6 @@ def _rejected(argv: list[str]) -> str | None:
         except errors.UsageError as err:
             _SCENE_PROBLEMS[where] = str(err)
     return _SCENE_PROBLEMS[where]
-
-
-_SCENE_PROBLEMS: dict = {}
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
