@@ -29,7 +29,7 @@ test: $(VENV)/.installed
 # and, where this CPU has it, AVX-512, so a threshold that only holds on one
 # machine shows up here rather than on someone else's.  The suite compiles with
 # faster-compiling XLA flags (tests/conftest.py); test-xla-default reruns the same
-# tests with XLA's own flags, as train.py compiles.
+# tests with XLA's own flags, the training epoch compiled with train.py's options.
 ISAS := SSE4_2 AVX2 $(if $(shell grep -qw avx512f /proc/cpuinfo 2>/dev/null && echo y),AVX512)
 test-isa: $(VENV)/.installed
 	@set -e; for isa in $(ISAS); do \

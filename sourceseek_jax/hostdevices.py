@@ -57,3 +57,21 @@ def configure(num_devices: int | None = None) -> int | None:
 def xla_flags(num_devices: int) -> str:
     """``XLA_FLAGS`` for ``num_devices`` single-threaded host devices (one per core)."""
     return f"{_COUNT_FLAG}={num_devices} --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+
+
+#: XLA options the training epoch and its validation compile with on CPU: the CPU
+#: fusion emitters off and LLVM at -O1.  Measured with the default preset (512 worlds,
+#: 2 host devices): the epoch compiled in 12.2 s instead of 18.0 s and ran as fast
+#: (2.1 s an epoch either way).  Float results follow these options, as they follow
+#: the instruction set.
+CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False, "xla_backend_optimization_level": 1}
+
+
+def compiler_options() -> dict:
+    """``CPU_COMPILER_OPTIONS`` on the CPU backend, less any option ``XLA_FLAGS`` sets (the user's choice wins)."""
+    import jax
+
+    if jax.default_backend() != "cpu":
+        return {}
+    flags = os.environ.get("XLA_FLAGS", "")
+    return {k: v for k, v in CPU_COMPILER_OPTIONS.items() if f"--{k}" not in flags}

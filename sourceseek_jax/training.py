@@ -14,7 +14,7 @@ import numpy as np
 from jax.sharding import NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from sourceseek_jax import distributed, observation
+from sourceseek_jax import distributed, hostdevices, observation
 from sourceseek_jax import replay as replay_lib
 from sourceseek_jax.agents.dqn.networks import make_policy
 from sourceseek_jax.agents.dqn.train import Trainer, make_train
@@ -71,7 +71,10 @@ def make_validation(trainer: Trainer):
         return jnp.mean(outcome == 0), jnp.mean(outcome == 1)
 
     fn = rates if cfg.train.num_seeds == 1 else jax.vmap(rates)
-    return jax.jit(fn) if mesh is None else jax.jit(fn, out_shardings=NamedSharding(mesh, P()))
+    options = hostdevices.compiler_options() or None
+    if mesh is None:
+        return jax.jit(fn, compiler_options=options)
+    return jax.jit(fn, out_shardings=NamedSharding(mesh, P()), compiler_options=options)
 
 
 def validation_record(validate, params) -> dict:

@@ -2,6 +2,8 @@ import os
 import shutil
 import tempfile
 
+from sourceseek_jax.hostdevices import CPU_COMPILER_OPTIONS  # imports nothing heavy
+
 # Two XLA host devices, so the sharded code paths run on CPU; set before JAX starts.
 if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2").strip()
@@ -10,13 +12,14 @@ if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", "")
 # run), so the suite compiles with XLA's CPU fusion emitters off and LLVM at -O0: the
 # epoch compiles in half the time, and programs run about 1.7x slower, which only the
 # few tests that run long notice; those compile their long program with RUN_BOUND
-# (-O1, about as fast as XLA's defaults).  Float results follow these flags as they
-# follow the instruction set: make test-isa runs the float-sensitive tests with them
-# under each instruction set, and make test-xla-default (SOURCESEEK_TEST_XLA=default)
-# runs those tests with XLA's own settings, the ones train.py compiles with.
+# (train.py's options, hostdevices.CPU_COMPILER_OPTIONS: -O1, about as fast as XLA's
+# defaults).  Float results follow these flags as they follow the instruction set: make
+# test-isa runs the float-sensitive tests with them under each instruction set, and make
+# test-xla-default (SOURCESEEK_TEST_XLA=default) runs those tests with XLA's own flags,
+# under which the training epoch and its validation compile with train.py's options.
 TEST_COMPILE_FLAGS = ("--xla_cpu_use_fusion_emitters=false", "--xla_backend_optimization_level=0")
 _FAST = os.environ.get("SOURCESEEK_TEST_XLA", "fast") == "fast"
-RUN_BOUND = {"xla_backend_optimization_level": 1} if _FAST else None
+RUN_BOUND = dict(CPU_COMPILER_OPTIONS)
 if _FAST:
     _flags = os.environ.get("XLA_FLAGS", "")
     _more = [f for f in TEST_COMPILE_FLAGS if f.split("=")[0] not in _flags]

@@ -19,7 +19,7 @@ import optax
 from flax import struct
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from sourceseek_jax import observation
+from sourceseek_jax import hostdevices, observation
 from sourceseek_jax import replay as replay_lib
 from sourceseek_jax import reward as reward_lib
 from sourceseek_jax import sharding as sharding_lib
@@ -216,12 +216,13 @@ class Trainer:
 
     def compile_epoch(self, carry) -> Callable:
         """``run_epoch`` compiled for ``carry``'s layout; the carry is donated."""
+        options = hostdevices.compiler_options()
         if self.mesh is None:
-            return jax.jit(self.run_epoch, donate_argnums=0).lower(carry).compile()
+            return jax.jit(self.run_epoch, donate_argnums=0).lower(carry).compile(options or None)
         sh = self.shardings(carry)
         replicated = NamedSharding(self.mesh, PartitionSpec())
         fn = jax.jit(self.run_epoch, in_shardings=(sh,), out_shardings=(sh, replicated), donate_argnums=0)
-        return fn.lower(carry).compile()
+        return fn.lower(carry).compile(options or None)
 
     def root_key(self) -> jax.Array:
         """The key ``init`` takes: ``key(seed)``, or ``key(seed + i)`` for seed i of a batch."""
