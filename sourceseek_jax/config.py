@@ -424,6 +424,12 @@ class TrainConfig:
         at_least(0, integer=True),
     )
     eval_episodes: int = param(256, "validation worlds of each evaluation during training", at_least(1, integer=True))
+    target_success: float = param(
+        0.0,
+        "stop (with a checkpoint) after the first validation whose success rate, the mean over seeds, "
+        "reaches this; 0 trains all epochs; needs eval_every_epochs > 0",
+        within(0, 1),
+    )
     checkpoint_every_epochs: int = param(10, "epochs between checkpoints (and one at the end)", at_least(1))
     keep_checkpoints: int = param(3, "checkpoints kept", at_least(1))
 
@@ -442,6 +448,9 @@ class Config:
         if self.train.explore_guide > 0 and not self.env.belief_particles:
             guide = self.train.explore_guide
             raise ValueError(f"explore_guide must be 0 without the onboard filter (belief_particles=0), got {guide!r}")
+        if self.train.target_success > 0 and not self.train.eval_every_epochs:
+            target = self.train.target_success
+            raise ValueError(f"target_success must be 0 without validation (eval_every_epochs=0), got {target!r}")
         need = (self.train.n_step + 2) * self.env.num_envs
         if self.replay_rows < self.train.n_step + 2:
             raise ValueError(

@@ -27,7 +27,7 @@ from sourceseek_jax.wrappers import WORLDS
 
 #: Fields of metrics.jsonl that measure wall-clock time; the only ones that
 #: differ between two runs of the same config and seed on the same machine.
-TIMING_FIELDS = ("env_steps_per_s", "wall_time_s", "elapsed_s", "val_time_s")
+TIMING_FIELDS = ("env_steps_per_s", "wall_time_s", "elapsed_s", "val_time_s", "unix_time_s")
 #: Exit code of a run stopped because its loss or parameters became non-finite.
 EXIT_NONFINITE = 3
 
@@ -188,7 +188,7 @@ def run_training(config: Config, run_dir: Path, resume: bool, progress: bool, in
     epoch_fn = trainer.compile_epoch(carry)
     say(f"compiled one epoch in {time.perf_counter() - started:.1f} s")
     best = Checkpointer(run_dir, keep=1, folder=BEST) if config.train.eval_every_epochs else None
-    epoch, diverged, last_good = _loop(
+    epoch, diverged, last_good, reached = _loop(
         trainer, epoch_fn, carry, start_epoch, (checkpointer, best), log_path, interrupt, progress and primary, began
     )
     if not primary:
@@ -203,7 +203,12 @@ def run_training(config: Config, run_dir: Path, resume: bool, progress: bool, in
             f"training stopped and {kept} in {run_dir} (lower learning_rate or reward_scale)",
         )
         return EXIT_NONFINITE
-    if epoch < cfg.epochs:
+    if reached is not None:
+        print(
+            f"reached the target validation success {cfg.target_success:g} ({reached:.3f}) at epoch {epoch} "
+            f"of {cfg.epochs}; evaluate with: python -m sourceseek_jax.evaluate --run {run_dir}"
+        )
+    elif epoch < cfg.epochs:
         print(f"stopped after epoch {epoch} of {cfg.epochs}; continue with: python train.py --resume {run_dir}")
     else:
         print(f"done: {epoch} epochs; evaluate with: python -m sourceseek_jax.evaluate --run {run_dir}")
@@ -243,12 +248,14 @@ def _say_replay(config: Config, carry, say) -> None:
 def _loop(
     trainer: Trainer, epoch_fn, carry, epoch: int, checkpointers, log_path: Path, interrupt, show: bool, began: float
 ):
-    """Runs epochs until the last, a Ctrl-C or a non-finite learner; returns (epoch, diverged, last good epoch).
+    """Runs epochs until the last, a Ctrl-C, a non-finite learner or the target validation success.
 
-    Logs each epoch to ``log_path`` (process 0 only), with ``elapsed_s``
-    since ``began`` and, every ``eval_every_epochs``, the validation rates;
-    checkpoints every ``checkpoint_every_epochs``, at the end and on a
-    Ctrl-C.  ``checkpointers`` is (those, the best's or None): a validation
+    Returns (epoch, diverged, last good epoch, the validation success that
+    reached ``target_success`` or None).  Logs each epoch to ``log_path``
+    (process 0 only), with ``elapsed_s`` since ``began``, the wall clock
+    ``unix_time_s`` and, every ``eval_every_epochs``, the validation rates;
+    checkpoints every ``checkpoint_every_epochs``, at the end, on a Ctrl-C
+    and on reaching the target.  ``checkpointers`` is (those, the best's or None): a validation
     success above every earlier one of the run (with ``--num-seeds``, their
     mean) also saves the carry as the best.  A non-finite epoch is neither
     logged nor saved.
@@ -263,6 +270,7 @@ def _loop(
     board = TensorBoard(log_path.parent, resumed_at or None) if distributed.is_primary() else None
     validate = make_validation(trainer) if cfg.eval_every_epochs else None
     last_val = None  # the newest validation success rate, shown on the progress bar
+    reached = None
     bar = tqdm(total=cfg.epochs, initial=epoch, disable=not show, unit="epoch", dynamic_ncols=True)
     try:
         with log_path.open("a") if distributed.is_primary() else open(os.devnull, "a") as log:
@@ -271,7 +279,7 @@ def _loop(
                 carry, metrics = epoch_fn(carry)
                 metrics = jax.device_get(metrics)
                 if not learner_finite(carry, metrics):
-                    return epoch, True, checkpointer.latest_epoch()
+                    return epoch, True, checkpointer.latest_epoch(), None
                 epoch += 1
                 record = epoch_record(trainer, epoch, metrics, time.perf_counter() - t0)
                 if validate is not None and epoch % cfg.eval_every_epochs == 0:
@@ -282,7 +290,11 @@ def _loop(
                     if best is not None and distributed.any_process(improved):
                         best_val = float(np.mean(last_val))
                         best.save(epoch, carry)
+                    # The rates are replicated, so every process stops after the same epoch.
+                    if 0 < cfg.target_success <= float(np.mean(last_val)):
+                        reached = float(np.mean(last_val))
                 record["elapsed_s"] = round(time.perf_counter() - began, 3)
+                record["unix_time_s"] = round(time.time(), 3)
                 log.write(json.dumps(record) + "\n")
                 log.flush()
                 if board is not None:
@@ -296,7 +308,7 @@ def _loop(
                     eps=f"{record['epsilon']:.2f}",
                     **({"val": _short(last_val)} if last_val is not None else {}),
                 )
-                stop = distributed.any_process(interrupt.requested)
+                stop = distributed.any_process(interrupt.requested) or reached is not None
                 if epoch % cfg.checkpoint_every_epochs == 0 or epoch == cfg.epochs or stop:
                     checkpointer.save(epoch, carry)
                 if stop:
@@ -308,7 +320,7 @@ def _loop(
             best.close()
         if board is not None:
             board.close()
-    return epoch, False, None
+    return epoch, False, None, reached
 
 
 def _short(x) -> str:

@@ -56,3 +56,13 @@ def test_seed_preset_matches_the_report():
     assert t.target_update_period == 10
     e = seed_config().env
     assert (e.reward_distance_factor, e.signal_gain, e.goal_reward, e.collision_reward) == (0.001, 0.1, 1000.0, -100.0)
+
+
+def test_a_target_success_without_validation_is_refused_naming_the_field():
+    from sourceseek_jax.config import Config, TrainConfig
+
+    with pytest.raises(ValueError, match="^target_success must be 0 without validation"):
+        Config(train=TrainConfig(target_success=0.9, eval_every_epochs=0))
+    with pytest.raises(ValueError, match="^target_success must be in"):
+        TrainConfig(target_success=1.5)
+    assert Config(train=TrainConfig(target_success=0.9, eval_every_epochs=5)).train.target_success == 0.9

@@ -170,6 +170,29 @@ def test_learns_an_easy_world_to_at_least_95_percent():
     assert rows["agent"]["success_rate"] >= 0.95, rows["agent"]
 
 
+def test_a_target_validation_success_stops_the_run_with_a_checkpoint(tmp_path, monkeypatch, capsys):
+    from sourceseek_jax import training
+    from sourceseek_jax.agents.dqn.train import Trainer
+
+    # The loop's stopping rule alone: an epoch that changes nothing, and validations that give 0.5, then 0.97.
+    quiet = {k: np.float32(0) for k in ("episodes", "return_sum", "successes", "collisions", "q_mean", "nonfinite")}
+    monkeypatch.setattr(Trainer, "compile_epoch", lambda self, carry: lambda c: (c, {**quiet, "loss": np.float32(0.1)}))
+    rates = iter([(0.5, 0.1), (0.97, 0.0), (1.0, 0.0)])
+    monkeypatch.setattr(training, "make_validation", lambda trainer: lambda params: next(rates))
+    argv = TINY_ARGV + ["--epochs", "8", "--eval-every", "2", "--checkpoint-every-epochs", "10"]
+    config, args = cli.parse_args(argv + ["--target-success", "0.95", "--runs-dir", str(tmp_path), "--run-name", "t"])
+    run_dir = runs.prepare_run_dir(config, args)
+    assert run_training(config, run_dir, resume=False, progress=False, interrupt=_StopAfter(run_dir, 99)) == 0
+    rows = read_metrics(run_dir / "metrics.jsonl")
+    assert [r["epoch"] for r in rows] == [1, 2, 3, 4]
+    assert [r.get("val_success_rate") for r in rows] == [None, 0.5, None, 0.97]
+    assert all(r["unix_time_s"] > 1.7e9 for r in rows)
+    assert Checkpointer(run_dir).latest_epoch() == 4
+    assert Checkpointer(run_dir, keep=1, folder=BEST).epochs() == [4]
+    out = capsys.readouterr().out
+    assert "reached the target validation success 0.95 (0.970) at epoch 4 of 8" in out
+
+
 def test_non_finite_loss_stops_training_and_keeps_the_last_good_checkpoint(tiny_run, tmp_path, capsys):
     run_dir = tmp_path / "boom"
     shutil.copytree(tiny_run, run_dir)  # checkpoints after epochs 2 and 4
