@@ -49,3 +49,42 @@ def test_loss_ignores_zero_weight_samples(small):
     _, m1 = update(state, base)
     _, m2 = update(state, noisy)
     assert float(m1["loss"]) == pytest.approx(float(m2["loss"]))
+
+
+@pytest.mark.parametrize("double_dqn", [True, False])
+def test_loss_and_gradient_are_the_textbook_double_dqn_huber_loss(small, double_dqn):
+    import dataclasses
+
+    import optax
+
+    from sourceseek_jax.agents.dqn.losses import make_loss
+
+    cfg, net, params = small
+    train = dataclasses.replace(cfg.train, double_dqn=double_dqn)
+    target_params = net.init(jax.random.key(1), jnp.zeros((1, observation.size(cfg.env))))
+    k = jax.random.split(jax.random.key(6), 4)
+    obs = jax.random.uniform(k[0], (16, observation.size(cfg.env)), minval=0.1)
+    batch = replay_lib.Batch(
+        obs=obs,
+        action=jax.random.randint(k[1], (16,), 0, 7),
+        reward=jax.random.normal(k[2], (16,)),
+        discount=jnp.full(16, 0.97).at[:4].set(0.0),
+        next_obs=jax.random.uniform(k[3], obs.shape, minval=0.1),
+        weight=jnp.ones(16).at[12:].set(0.0),
+    )
+
+    def textbook(p):
+        q_taken = net.apply(p, batch.obs)[jnp.arange(16), batch.action]
+        next_target = net.apply(target_params, batch.next_obs)
+        pick = net.apply(p, batch.next_obs) if double_dqn else next_target
+        bootstrap = next_target[jnp.arange(16), jnp.argmax(pick, axis=-1)]
+        y = jax.lax.stop_gradient(batch.reward + batch.discount * bootstrap)
+        per_sample = optax.huber_loss(q_taken - y, delta=train.huber_delta)
+        return jnp.sum(batch.weight * per_sample) / jnp.sum(batch.weight)
+
+    loss = make_loss(train, net)
+    (got, _), grads = jax.value_and_grad(loss, has_aux=True)(params, target_params, batch)
+    want, want_grads = jax.value_and_grad(textbook)(params)
+    np.testing.assert_allclose(got, want, rtol=1e-5)
+    for g, w in zip(jax.tree.leaves(grads), jax.tree.leaves(want_grads), strict=True):
+        np.testing.assert_allclose(g, w, rtol=1e-4, atol=1e-6)
