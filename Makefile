@@ -57,6 +57,7 @@ bench: $(VENV)/.installed
 bench-peer: $(VENV)/.installed
 	$(PY) -m pip install -q -e '.[bench]'
 	$(PY) benchmarks/peer_sb3.py
+	$(PY) benchmarks/time_to_solve.py --out docs
 
 soak: $(VENV)/.installed
 	$(PY) benchmarks/soak.py

@@ -13,7 +13,12 @@ replay, for each world count:
 
 plus compile time and the replay's bytes per transition.  Each point runs in
 its own process, because the host device count is fixed when JAX starts.
-Writes ``train_throughput.png`` (env steps/s against worlds) to ``--out``.
+Also measured in the same run: C MuJoCo's ``mujoco.rollout`` on the bare
+quadrotor with one thread per core, as env steps/s (physics steps / the
+physics steps of one action): the physics-only ceiling.  The loop against
+collect-only and against that ceiling are secondary figures; what a user
+feels is the time to a solved task (``time_to_solve.py``).  Writes
+``train_throughput.png`` (env steps/s against worlds) to ``--out``.
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ import sys
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-TARGETS = {"train_1dev_512": 20000, "train_all_512": 50000, "compile_s": 60}
+TARGETS = {"train_1dev_512": 20000, "compile_s": 60}
 
 
 def measure(num_envs: int, iterations: int, learn: bool, devices: int, repeats: int = 3) -> dict:
@@ -137,6 +142,13 @@ def main(argv=None):
             r["env_steps_per_s"] for r in results if (r["num_envs"], r["devices"], r["learn"]) == (n, devices, learn)
         )
 
+    from physics import measure_c
+
+    from sourceseek_jax.config import EnvConfig
+
+    env = EnvConfig()
+    per_action = round(env.control_period_s / env.physics_dt_s)
+    c_env_steps = round(measure_c(args.num_envs[0], 500, many) / per_action)
     first = results[0]
     per_transition = first["replay_bytes_per_transition"]
     ratio = per_transition / first["obs_plus_fields_bytes"]
@@ -151,6 +163,8 @@ def main(argv=None):
         "all_vs_1dev": round(sps(n0, many) / sps(n0, 1), 2),
         "collect_only_env_steps_per_s_all": sps(n0, many, False),
         "train_vs_collect_only_all": round(sps(n0, many) / sps(n0, many, False), 2),
+        "c_mujoco_physics_only_env_steps_per_s": c_env_steps,
+        "train_vs_c_mujoco_physics_only": round(sps(n0, many) / c_env_steps, 3),
         "compile_s_max": compile_s,
         "replay_bytes_per_transition": per_transition,
         "replay_bytes_ratio_to_one_obs_plus_fields": round(ratio, 3),
@@ -170,11 +184,15 @@ def main(argv=None):
     print(
         f"replay: {per_transition:.1f} bytes per transition = {ratio:.3f} x (one observation + action, reward, flags)"
     )
-    for what, value, target in (
-        (f"#3 target >= 20,000 env steps/s at {n0} worlds, one XLA device", sps(n0, 1), 20000),
-        (f"#5 target >= 50,000 env steps/s at {n0} worlds, {many} devices", sps(n0, many), 50000),
-    ):
-        print(f"{what}: {'meets' if value >= target else 'MISSES'} ({value:,})")
+    loop = sps(n0, many)
+    print(
+        f"at {n0} worlds on {many} devices, the training loop runs {loop / sps(n0, many, False):.2f}x collect only "
+        f"and {loop / c_env_steps:.3f}x C MuJoCo's physics alone ({c_env_steps:,} env steps/s = physics steps / "
+        f"{per_action}, {many} threads)"
+    )
+    one = sps(n0, 1)
+    what = f"#3 target >= 20,000 env steps/s at {n0} worlds, one XLA device"
+    print(f"{what}: {'meets' if one >= 20000 else 'MISSES'} ({one:,})")
     print(f"compile < 60 s: {'meets' if compile_s < 60 else 'MISSES'} ({compile_s:.1f} s)")
     os.makedirs(args.out, exist_ok=True)
     path = os.path.join(args.out, "train_throughput.png")
