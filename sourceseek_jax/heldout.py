@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sourceseek_jax import observation
+from sourceseek_jax import hostdevices, observation
 from sourceseek_jax.agents.policy import FunctionPolicy, Policy, what_it_sees
 from sourceseek_jax.config import RANGE_FIELDS, EnvConfig
 from sourceseek_jax.env import SourceSeekEnv
@@ -182,27 +182,42 @@ def evaluate_policies(
     eval_seed: int = 0,
     split: str = "val",
     task: EnvConfig | None = None,
+    compiler_options: dict | None = None,
 ) -> dict:
     """Summaries of every policy on the same held-out worlds (``episodes`` of ``split``).
 
     ``task`` is the task the drone was built for (``SourceSeekEnv``'s): its
     onboard filter assumes that task's ranges in worlds of ``env_config``.
+    ``compiler_options`` as ``fly_all``'s.
     """
     env = SourceSeekEnv(env_config, task)
-    results = fly_all(env, policies, eval_keys(split, eval_seed, episodes))
+    results = fly_all(env, policies, eval_keys(split, eval_seed, episodes), compiler_options=compiler_options)
     return {name: summarize(result) for name, result in results.items()}
 
 
-def fly_all(env: SourceSeekEnv, policies: dict[str, Policy], keys: jax.Array, record_path: bool = False) -> dict:
+def fly_all(
+    env: SourceSeekEnv,
+    policies: dict[str, Policy],
+    keys: jax.Array,
+    record_path: bool = False,
+    compiler_options: dict | None = None,
+) -> dict:
     """``rollout`` of every policy in the worlds of ``keys``, fetched to the host, by name.
 
     Every policy shares one compiled rollout: the policy is picked by an index
     (``lax.switch``) and the memory carried is every policy's own, side by side,
     so the world's step, most of the program, compiles once however many
-    policies fly.
+    policies fly.  It compiles with ``compiler_options``, by default those
+    training's validation compiles with (``hostdevices.compiler_options``), so
+    ``evaluate --split val`` flies the learning curve's program.
     """
     names = list(policies)
-    run = jax.jit(lambda keys, index: rollout(env, _switched([policies[n] for n in names], index), keys, record_path))
+    options = hostdevices.compiler_options() if compiler_options is None else compiler_options
+
+    def fly(keys, index):
+        return rollout(env, _switched([policies[n] for n in names], index), keys, record_path)
+
+    run = jax.jit(fly, compiler_options=options or None)
     return {name: jax.device_get(run(keys, jnp.int32(i))) for i, name in enumerate(names)}
 
 

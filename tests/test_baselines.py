@@ -18,6 +18,8 @@ from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.env import SourceSeekEnv
 from sourceseek_jax.heldout import eval_keys, evaluate_policies
 
+from .conftest import RUN_BOUND
+
 CFG = EnvConfig(num_trees=0)
 
 
@@ -142,5 +144,7 @@ def test_the_particle_filter_posterior_collapses_onto_the_source_in_noise_free_w
 @pytest.mark.parametrize("noise,least", [(0.0, 0.95), (0.05, 0.80)])
 def test_particle_filter_finds_the_source_in_test_forest_worlds(noise, least):
     forest = EnvConfig(signal_noise_std=noise)  # 40 trees
-    row = evaluate_policies(forest, {"pf": particle_filter_policy(forest)}, 200, split="test")["pf"]
+    # 200 episodes run longer than they compile: train.py's compile options (RUN_BOUND), not the suite's -O0.
+    pf = {"pf": particle_filter_policy(forest)}
+    row = evaluate_policies(forest, pf, 200, split="test", compiler_options=RUN_BOUND)["pf"]
     assert row["success_rate"] >= least, row
