@@ -53,14 +53,14 @@ TARGETS = {"ours_to_95_s": 60.0, "ours_run_s": 180.0, "compile_s": 15.0, "vs_sb3
 
 
 def first_reach(curve: list[dict], threshold: float, field: str = "t_s") -> float | None:
-    """``field`` (wall time) of the first validation whose success is at least ``threshold``; None if none."""
-    return next((p[field] for p in curve if p["success"] >= threshold), None)
+    """``field`` (wall time) of the first validation whose success is at least ``threshold``; None if none.
 
-
-def without_validation(curve: list[dict], threshold: float) -> float | None:
-    """Wall time to ``threshold`` less the time spent validating until then."""
+    ``field="less_validation"``: that wall time less the time spent validating until then.
+    """
     point = next((p for p in curve if p["success"] >= threshold), None)
-    return None if point is None else round(point["t_s"] - point["val_s"], 2)
+    if point is None:
+        return None
+    return round(point["t_s"] - point["val_s"], 2) if field == "less_validation" else point[field]
 
 
 def _mean(x) -> float:
@@ -77,8 +77,11 @@ def run_ours(args, workdir: str) -> dict:
     launch = time.time()
     out, finished = _run(cmd, args.ours_budget_s)
     run_s = time.time() - launch
-    metrics = os.path.join(workdir, "ours", "metrics.jsonl")
-    rows = [json.loads(line) for line in open(metrics)] if os.path.exists(metrics) else []
+    from pathlib import Path
+
+    from sourceseek_jax.training import read_metrics
+
+    rows = read_metrics(Path(workdir, "ours", "metrics.jsonl"))
     curve, val_s = [], 0.0
     for r in rows:
         val_s += r.get("val_time_s", 0.0)
@@ -98,7 +101,7 @@ def run_ours(args, workdir: str) -> dict:
         "run_s": round(run_s, 1),
         "finished": finished,
         "compile_s": float(compiled.group(1)) if compiled else None,
-        "val_s": round(sum(r.get("val_time_s", 0.0) for r in rows), 1),
+        "val_s": round(val_s, 1),
         "env_steps_per_s": rates[len(rates) // 2] if rates else None,
         "env_steps": rows[-1]["env_steps"] if rows else 0,
     }
@@ -137,7 +140,6 @@ def sb3_worker(args) -> None:
     """Trains SB3 DQN until killed, appending a validation line to ``args.sb3_worker`` every ``eval_every`` epochs."""
     import jax
     import jax.numpy as jnp
-    import numpy as np
     import torch
     from peer_sb3 import sb3_vec_env
     from stable_baselines3 import DQN
@@ -194,12 +196,12 @@ def sb3_worker(args) -> None:
     )
     every = args.eval_every * cfg.iterations_per_epoch * num_envs
     out = open(args.sb3_worker, "a")
-    val_s = [0.0]
 
     class Validate(BaseCallback):
         def __init__(self):
             super().__init__()
             self.next = every
+            self.val_s = 0.0  # spent validating so far
 
         def _on_step(self) -> bool:
             if self.num_timesteps >= self.next:
@@ -208,16 +210,15 @@ def sb3_worker(args) -> None:
                 layers = [(m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy()) for m in linear]
                 t0 = time.time()
                 success, collision = (float(x) for x in jax.device_get(rates(layers)))
-                val_s[0] += time.time() - t0
+                self.val_s += time.time() - t0
                 t = time.time() - args.sb3_launch
-                line = {"t_s": round(t, 2), "val_s": round(val_s[0], 2), "env_steps": int(self.num_timesteps),
+                line = {"t_s": round(t, 2), "val_s": round(self.val_s, 2), "env_steps": int(self.num_timesteps),
                         "success": success, "collision": collision}  # fmt: skip
                 out.write(json.dumps(line) + "\n")
                 out.flush()
             return True
 
     model.learn(total_timesteps=total, callback=Validate())
-    del np
 
 
 def plot(ours: dict, sb3: dict | None, path: str) -> None:
@@ -277,7 +278,7 @@ def main(argv=None):
         curve = r["curve"]
         result |= {f"{key}_to_{round(100 * h)}_s": first_reach(curve, h) for h in THRESHOLDS}
         result |= {
-            f"{key}_to_95_less_validation_s": without_validation(curve, 0.95),
+            f"{key}_to_95_less_validation_s": first_reach(curve, 0.95, "less_validation"),
             f"{key}_to_95_env_steps": first_reach(curve, 0.95, "env_steps"),
             f"{key}_final_success": curve[-1]["success"] if curve else None,
             f"{key}_last5_success": _mean([p["success"] for p in curve[-5:]]) if curve else None,
