@@ -270,6 +270,12 @@ class EnvConfig:
         ),
     )
     horizon_factor: float = param(3.0, "k of the episode length N = ceil(k d0 / (speed * control_period))", above(0))
+    search_time_s: float = param(
+        0.0,
+        "fixed search time added to the episode: N = ceil((k d0 / speed + search_time_s) / control_period_s), "
+        "time to tell where a reading's ring points that a near start would not otherwise have",
+        at_least(0),
+    )
     max_episode_steps: int = param(500, "cap on the episode length N", at_least(1))
     observe_position: bool = param(False, "observe the drone's horizontal position in the search area (GPS)")
     belief_particles: int = param(

@@ -13,6 +13,7 @@ from sourceseek_jax.config import EnvConfig, seed_config
         ("num_trees", 10_000),
         ("goal_radius_m", 100.0),
         ("control_period_s", 0.03),
+        ("search_time_s", -1.0),
     ],
 )
 def test_bad_config_raises_naming_field(field, value):

@@ -44,6 +44,18 @@ def test_step_updates_history_and_horizon(env, env_config, reset):
     assert int(state.step_count) == 1
 
 
+def test_search_time_adds_its_steps_to_the_horizon():
+    # The same world (same key) with 10 s of search time: 10 s / 0.2 s = 50 more steps, under the cap.
+    base = EnvConfig(num_trees=0)
+    plain = jax.jit(SourceSeekEnv(base).reset)(jax.random.key(3))
+    longer = jax.jit(SourceSeekEnv(EnvConfig(num_trees=0, search_time_s=10.0)).reset)(jax.random.key(3))
+    assert float(longer.metrics["distance_m"]) == float(plain.metrics["distance_m"])
+    assert int(plain.max_steps) + 50 < base.max_episode_steps
+    assert int(longer.max_steps) == int(plain.max_steps) + 50
+    capped = jax.jit(SourceSeekEnv(EnvConfig(num_trees=0, search_time_s=1000.0)).reset)(jax.random.key(3))
+    assert int(capped.max_steps) == base.max_episode_steps
+
+
 def test_truncation_after_n_steps():
     env = SourceSeekEnv(EnvConfig(num_trees=0, max_episode_steps=3))
     state = jax.jit(env.reset)(jax.random.key(0))
