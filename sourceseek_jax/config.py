@@ -283,6 +283,12 @@ class EnvConfig:
         "particles of the onboard filter over the source position whose summary is observed (`belief`); 0 is off",
         _rule(lambda v: 0 <= v <= 4096, "an integer in [0, 4096]"),
     )
+    belief_steering: bool = param(
+        False,
+        "the network also reads, with the filter's estimate, the free horizontal action that closes most of "
+        "the gap to it (the belief searcher's action, one-hot); needs belief_particles > 0",
+        relative(lambda v, c: not v or c.belief_particles > 0, lambda c: "false without belief_particles"),
+    )
     history_length: int = param(4, "H: previous signals and actions in the observation", at_least(1))
     depth_azimuths: int = param(16, "A: azimuths of the depth ring", at_least(1))
     depth_elevations: int = param(1, "E: elevations of the depth ring", at_least(1))

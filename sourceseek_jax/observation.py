@@ -25,7 +25,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from sourceseek_jax.actions import NUM_ACTIONS
+from sourceseek_jax import steering
+from sourceseek_jax.actions import HORIZONTAL, NUM_ACTIONS
 from sourceseek_jax.config import EnvConfig
 
 
@@ -90,7 +91,12 @@ def _encode_belief(parts: dict, cfg: EnvConfig) -> jax.Array:
     # The bearing as a unit vector, and the range and spread on a log scale.
     offset, std = parts["belief"][..., :2], parts["belief"][..., 2:]
     far = jnp.linalg.norm(offset, axis=-1, keepdims=True)
-    return jnp.concatenate([offset / jnp.maximum(far, 0.5), jnp.log1p(far) / 3, jnp.log1p(std) / 3], axis=-1)
+    out = [offset / jnp.maximum(far, 0.5), jnp.log1p(far) / 3, jnp.log1p(std) / 3]
+    if cfg.belief_steering:
+        # Which free heading closes most of the gap: the belief searcher's action.
+        slot = steering.toward(offset, steering.free_headings(parts["depth"], cfg))
+        out.append(jax.nn.one_hot(slot, len(HORIZONTAL)))
+    return jnp.concatenate(out, axis=-1)
 
 
 def _encode_depth(parts: dict, cfg: EnvConfig) -> jax.Array:
@@ -156,7 +162,8 @@ TERMS: tuple[Term, ...] = (
         lambda cfg: 4 if cfg.belief_particles else 0,
         lambda r, cfg: r.belief,
         "the onboard particle filter's offset from the drone to its estimate of the source, and its "
-        "std along x and y, m; with `belief_particles` > 0",
+        "std along x and y, m; with `belief_particles` > 0 (with `belief_steering` the network also reads "
+        "the free horizontal action that closes most of the offset)",
         "4 or 0",
         encode=_encode_belief,
     ),

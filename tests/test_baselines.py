@@ -54,27 +54,46 @@ def test_gradient_keeps_a_rising_heading_and_probes_sideways_when_it_falls():
     assert headings[8] == (first + 3) % 4
 
 
+def _belief_obs(cfg, bearing, blocked_degrees=None):
+    """An observation with the filter's estimate along ``bearing``, open space, and maybe a trunk 1 m away."""
+    lay = observation.layout(cfg)
+    obs = np.zeros(observation.size(cfg), np.float32)
+    obs[lay["depth"]] = 1.0  # every ray at its full range
+    obs[lay["belief"].start : lay["belief"].start + 2] = bearing  # the offset to the estimate
+    if blocked_degrees is not None:  # a trunk 1 m away on that bearing, on the middle ring
+        a = round(blocked_degrees / 360 * cfg.depth_azimuths) % cfg.depth_azimuths
+        ray = lay["depth"].start + a * cfg.depth_elevations + cfg.depth_elevations // 2
+        obs[ray] = 1.0 / cfg.depth_max_range_m
+    return jnp.asarray(obs)
+
+
+#: (bearing to the estimate, a trunk's bearing in degrees or None, the belief follower's action)
+BELIEF_CASES = [((0.6, -0.8), None, "-y"), ((-0.9, 0.44), None, "-x"), ((0.6, -0.8), 270, "+x")]
+
+
 def test_the_belief_follower_flies_toward_the_estimate_and_around_a_trunk():
     cfg = EnvConfig(num_trees=0, belief_particles=16)
-    lay = observation.layout(cfg)
     policy = belief_policy(cfg)
     act = jax.jit(lambda obs: policy.act((), obs, jax.random.key(0))[0])
-
-    def obs_of(bearing, blocked_degrees=None):
-        obs = np.zeros(observation.size(cfg), np.float32)
-        obs[lay["depth"]] = 1.0  # every ray at its full range
-        obs[lay["belief"].start : lay["belief"].start + 2] = bearing  # the unit vector to the estimate
-        if blocked_degrees is not None:  # a trunk 1 m away on that bearing, on the middle ring
-            a = round(blocked_degrees / 360 * cfg.depth_azimuths) % cfg.depth_azimuths
-            ray = lay["depth"].start + a * cfg.depth_elevations + cfg.depth_elevations // 2
-            obs[ray] = 1.0 / cfg.depth_max_range_m
-        return jnp.asarray(obs)
-
-    assert NAMES[int(act(obs_of((0.6, -0.8))))] == "-y"  # the axis that closes most of the gap
-    assert NAMES[int(act(obs_of((-0.9, 0.44))))] == "-x"
-    assert NAMES[int(act(obs_of((0.6, -0.8), blocked_degrees=270)))] == "+x"  # -y blocked: the next best
+    # The axis that closes most of the gap; with -y blocked by the trunk, the next best.
+    for bearing, trunk, action in BELIEF_CASES:
+        assert NAMES[int(act(_belief_obs(cfg, bearing, trunk)))] == action
     with pytest.raises(ValueError, match="belief_particles"):
         belief_policy(CFG)  # no onboard filter to follow
+
+
+def test_with_belief_steering_the_network_reads_the_belief_followers_action():
+    cfg = EnvConfig(num_trees=0, belief_particles=16, belief_steering=True)
+    plain = EnvConfig(num_trees=0, belief_particles=16)
+    obs = jnp.stack([_belief_obs(cfg, bearing, trunk) for bearing, trunk, _ in BELIEF_CASES])
+    _, flat = observation.network_inputs(cfg, obs)
+    _, flat_plain = observation.network_inputs(plain, obs)
+    # The same inputs as without it, then a one-hot over HORIZONTAL (+x, +y, -x, -y) of the follower's action.
+    assert flat.shape[-1] == flat_plain.shape[-1] + len(HORIZONTAL)
+    np.testing.assert_array_equal(flat[:, :-4], flat_plain)
+    chosen = [NAMES[int(HORIZONTAL[i])] for i in np.argmax(flat[:, -4:], axis=-1)]
+    assert chosen == [action for _, _, action in BELIEF_CASES]
+    np.testing.assert_array_equal(np.sum(flat[:, -4:], axis=-1), 1.0)
 
 
 @pytest.mark.float_sensitive

@@ -13,6 +13,7 @@ from sourceseek_jax.config import EnvConfig, seed_config
         ("num_trees", 10_000),
         ("goal_radius_m", 100.0),
         ("control_period_s", 0.03),
+        ("belief_steering", True),  # without the onboard filter
         ("search_time_s", -1.0),
     ],
 )

@@ -17,6 +17,7 @@ LAYERS = [
     "config",
     "conditions",
     "actions",
+    "steering",
     "observation",
     "forest",
     "sensing",

@@ -11,16 +11,11 @@ import jax.numpy as jnp
 from flax import struct
 
 from sourceseek_jax import belief as belief_lib
-from sourceseek_jax import observation
-from sourceseek_jax.actions import DIRECTIONS, HORIZONTAL, HORIZONTAL_HALF_TURNS, NUM_ACTIONS
+from sourceseek_jax import observation, steering
+from sourceseek_jax.actions import HORIZONTAL, NUM_ACTIONS
 from sourceseek_jax.agents.policy import FunctionPolicy, memoryless
 from sourceseek_jax.config import EnvConfig, spawn_bound
 from sourceseek_jax.sensing import horizontal_range, signal_range
-
-#: A heading whose corridor is free for less than this is blocked, m.
-_CLEARANCE_M = 1.5
-#: Half width of the corridor a heading needs beyond the drone's radius, m.
-_CORRIDOR_MARGIN_M = 0.45
 
 
 def _last_action(obs: jax.Array, config: EnvConfig) -> jax.Array:
@@ -30,22 +25,8 @@ def _last_action(obs: jax.Array, config: EnvConfig) -> jax.Array:
 
 
 def horizontal_clearance(obs: jax.Array, config: EnvConfig) -> jax.Array:
-    """(4,) free distance (m) ahead along each horizontal action's heading, for a drone-wide corridor.
-
-    Every depth-ring hit at the middle elevation whose lateral offset from the
-    heading is within the corridor's half width (drone radius + 0.45 m) blocks
-    it at its forward distance.
-    """
-    depth = obs[observation.layout(config)["depth"]].reshape(config.depth_azimuths, config.depth_elevations)
-    ring = depth[:, config.depth_elevations // 2] * config.depth_max_range_m  # (A,)
-    azimuth = 2 * jnp.pi * jnp.arange(config.depth_azimuths) / config.depth_azimuths
-    heading = jnp.asarray(HORIZONTAL_HALF_TURNS) * jnp.pi
-    rel = azimuth[None, :] - heading[:, None]  # (4, A)
-    forward = ring[None, :] * jnp.cos(rel)
-    lateral = jnp.abs(ring[None, :] * jnp.sin(rel))
-    hit = ring[None, :] < config.depth_max_range_m
-    blocks = hit & (forward > 0) & (lateral < config.drone_radius_m + _CORRIDOR_MARGIN_M)
-    return jnp.min(jnp.where(blocks, forward, config.depth_max_range_m), axis=-1)
+    """(4,) free distance (m) ahead along each horizontal action's heading (``steering.clearance_ahead``)."""
+    return steering.clearance_ahead(obs[observation.layout(config)["depth"]], config)
 
 
 def random_policy(config: EnvConfig) -> FunctionPolicy:
@@ -74,7 +55,7 @@ def chemotaxis_policy(config: EnvConfig, avoid: bool = False) -> FunctionPolicy:
         if avoid:
             clearance = horizontal_clearance(obs, config)
             slot = jnp.argmax(horizontal == action)
-            blocked = clearance[slot] < _CLEARANCE_M
+            blocked = clearance[slot] < steering.CLEARANCE_M
             noise = 1e-3 * jax.random.uniform(k_pick, (4,))
             clearest = horizontal[jnp.argmax(jnp.where(horizontal == action, -1.0, clearance) + noise)]
             action = jnp.where(blocked, clearest, action)
@@ -151,17 +132,11 @@ def gradient_policy(
         slot = heading
         if avoid:
             preference = (heading + jnp.array([0, 1, 3, 2])) % 4
-            free = horizontal_clearance(obs, config)[preference] >= _CLEARANCE_M
+            free = horizontal_clearance(obs, config)[preference] >= steering.CLEARANCE_M
             slot = jnp.where(jnp.any(free), preference[jnp.argmax(free)], heading)
         return horizontal[slot].astype(jnp.int32), memory
 
     return FunctionPolicy(init=init, act=act)
-
-
-def _toward(offset: jax.Array, free: jax.Array) -> jax.Array:
-    """The slot of the horizontal action that closes most of ``offset`` (2,), among the ``free`` (4,) ones if any."""
-    progress = jnp.asarray(DIRECTIONS)[HORIZONTAL][:, :2] @ offset
-    return jnp.argmax(jnp.where(free, progress, progress - 1e6))
 
 
 def _located(pos: jax.Array, velocity: jax.Array, obs: jax.Array, config: EnvConfig):
@@ -280,8 +255,8 @@ def ranging_policy(config: EnvConfig, memory_size: int = 128, explore_steps: int
         if (bound := _search_bound(obs, config)) is not None:  # the source stands in the search area
             estimate = jnp.clip(estimate, -bound, bound)
         fitted = memory.fitted | determined
-        free = horizontal_clearance(obs, config) >= _CLEARANCE_M
-        toward = _toward(estimate - pos, free)
+        free = horizontal_clearance(obs, config) >= steering.CLEARANCE_M
+        toward = steering.toward(estimate - pos, free)
         explore = _exploring(memory.heading, count, explore_steps, free)
         action = horizontal[jnp.where(fitted & (count > explore_steps), toward, explore)]
         new = RangingMemory(pos, velocity, positions, ranges, count, memory.heading, estimate, fitted)
@@ -338,9 +313,9 @@ def particle_filter_policy(
         belief = belief_lib.update(memory.belief, key, pos, altitude, obs[lay["signal"]][0], model, bound)
         new = ParticleMemory(pos, velocity, belief, memory.heading)
 
-        free = horizontal_clearance(obs, config) >= _CLEARANCE_M
+        free = horizontal_clearance(obs, config) >= steering.CLEARANCE_M
         explore = _exploring(memory.heading, belief.count, explore_steps, free)
-        toward = _toward(belief_lib.mean(belief) - pos, free)
+        toward = steering.toward(belief_lib.mean(belief) - pos, free)
         slot = jnp.where(belief.count > 2 * explore_steps, toward, explore)
         return horizontal[slot].astype(jnp.int32), new
 
@@ -363,8 +338,8 @@ def belief_policy(config: EnvConfig) -> FunctionPolicy:
 
     def act(obs, key):
         bearing = obs[lay["belief"]][:2]  # the unit vector to the estimate (zero while it is here)
-        free = horizontal_clearance(obs, config) >= _CLEARANCE_M
-        return horizontal[_toward(bearing, free)].astype(jnp.int32)
+        free = horizontal_clearance(obs, config) >= steering.CLEARANCE_M
+        return horizontal[steering.toward(bearing, free)].astype(jnp.int32)
 
     return memoryless(act)
 
@@ -375,8 +350,8 @@ def oracle_policy(config: EnvConfig) -> FunctionPolicy:
 
     def act(state, key):
         to_source = state.source_pos[:2] - state.data.qpos[:2]
-        free = horizontal_clearance(state.obs, config) >= _CLEARANCE_M
-        return horizontal[_toward(to_source, free)]
+        free = horizontal_clearance(state.obs, config) >= steering.CLEARANCE_M
+        return horizontal[steering.toward(to_source, free)]
 
     return memoryless(act, privileged=True)
 

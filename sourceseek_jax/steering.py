@@ -1,0 +1,53 @@
+"""Steering from the depth ring: which horizontal headings are free, and which free one closes a gap.
+
+One home for the avoidance that the classical searchers (``agents.baselines``)
+fly with and that the network can read beside the onboard filter's estimate
+(``observation``'s ``belief`` term with ``EnvConfig.belief_steering``).  Every
+function works on one world or a batch (leading axes).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from sourceseek_jax.actions import DIRECTIONS, HORIZONTAL, HORIZONTAL_HALF_TURNS
+from sourceseek_jax.config import EnvConfig
+
+#: A heading whose corridor is free for less than this is blocked, m.
+CLEARANCE_M = 1.5
+#: Half width of the corridor a heading needs beyond the drone's radius, m.
+CORRIDOR_MARGIN_M = 0.45
+
+
+def clearance_ahead(depth: jax.Array, config: EnvConfig) -> jax.Array:
+    """(..., 4) free distance (m) ahead along each horizontal action's heading, for a drone-wide corridor.
+
+    ``depth`` (..., A E) is the observation's ``depth`` term (range / max
+    range, azimuth-major).  Every hit of the ring at the middle elevation
+    whose lateral offset from the heading is within the corridor's half width
+    (drone radius + 0.45 m) blocks it at its forward distance.
+    """
+    rings = depth.reshape(depth.shape[:-1] + (config.depth_azimuths, config.depth_elevations))
+    ring = rings[..., config.depth_elevations // 2] * config.depth_max_range_m  # (..., A)
+    azimuth = 2 * jnp.pi * jnp.arange(config.depth_azimuths) / config.depth_azimuths
+    heading = jnp.asarray(HORIZONTAL_HALF_TURNS) * jnp.pi
+    rel = azimuth[None, :] - heading[:, None]  # (4, A)
+    ring = ring[..., None, :]  # (..., 1, A)
+    forward = ring * jnp.cos(rel)
+    lateral = jnp.abs(ring * jnp.sin(rel))
+    hit = ring < config.depth_max_range_m
+    blocks = hit & (forward > 0) & (lateral < config.drone_radius_m + CORRIDOR_MARGIN_M)
+    return jnp.min(jnp.where(blocks, forward, config.depth_max_range_m), axis=-1)
+
+
+def free_headings(depth: jax.Array, config: EnvConfig) -> jax.Array:
+    """(..., 4) bool: the horizontal headings whose corridor is clear for at least ``CLEARANCE_M``."""
+    return clearance_ahead(depth, config) >= CLEARANCE_M
+
+
+def toward(offset: jax.Array, free: jax.Array) -> jax.Array:
+    """(...) the slot (of ``HORIZONTAL``) of the action that closes most of ``offset`` (..., 2), among
+    the ``free`` (..., 4) ones if any."""
+    progress = offset @ jnp.asarray(DIRECTIONS)[HORIZONTAL][:, :2].T  # (..., 4)
+    return jnp.argmax(jnp.where(free, progress, progress - 1e6), axis=-1)
