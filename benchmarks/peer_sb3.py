@@ -12,7 +12,7 @@ of ``model.learn`` after a warm-up:
   step per 512 env steps, learning after 20 x 512 steps, an MLP of our dense
   widths (512, 64),
 
-against our whole training loop (default preset, 512 worlds, worlds sharded
+against our whole training loop (the ``ideal`` preset: SourceSeek-v0's task; 512 worlds, sharded
 over one host device per core), measured in a fresh process in the same run.
 These are secondary figures: SB3 steps our own jitted env, so at the matched
 ratio it runs near the env's speed.  What separates the two learners is how
@@ -155,7 +155,7 @@ def main(argv=None):
     for label, value in (
         ("SB3 DQN, defaults (1 world, batch 32, update every 4 steps)", sb3_default),
         (f"SB3 DQN, our ratio ({num_envs} worlds, batch {batch}, 1 update/{num_envs} steps)", sb3_matched),
-        (f"sourceseek_jax, default preset ({cores} host devices)", ours),
+        (f"sourceseek_jax, ideal preset ({cores} host devices)", ours),
     ):
         print(f"{label:<58}{value:>12,.0f}{ours / value:>10.1f}")
 

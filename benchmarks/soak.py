@@ -2,7 +2,7 @@
 
 Reproduce: ``python benchmarks/soak.py [--minutes 30] [--num-envs 2048]``.
 
-Runs the default preset's training loop (worlds sharded over one host device
+Runs the ``ideal`` preset's training loop (worlds sharded over one host device
 per core, as ``train.py`` does) epoch after epoch for ``--minutes``, and
 prints, per sampled epoch, elapsed time, resident memory (RSS) and env
 steps/s.  Checks, measured in this run:
@@ -39,7 +39,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from _common import command_line, machine_line  # noqa: E402
 
 from sourceseek_jax.agents.dqn.train import make_train  # noqa: E402
-from sourceseek_jax.config import Config, default_config  # noqa: E402
+from sourceseek_jax.config import Config, ideal_config  # noqa: E402
 from sourceseek_jax.sharding import auto_mesh, make_mesh  # noqa: E402
 from sourceseek_jax.training import learner_finite  # noqa: E402
 
@@ -71,7 +71,7 @@ def main(argv=None):
     parser.add_argument("--num-envs", type=int, default=2048)
     parser.add_argument("--devices", type=int, default=None, help="default: one per core")
     args = parser.parse_args(argv)
-    base = default_config()
+    base = ideal_config()
     config = Config(
         env=dataclasses.replace(base.env, num_envs=args.num_envs),
         train=dataclasses.replace(base.train, iterations_per_epoch=25, epochs=10**6),

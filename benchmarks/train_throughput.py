@@ -2,7 +2,8 @@
 
 Reproduce: ``python benchmarks/train_throughput.py [--num-envs 512 2048 8192] [--iterations 50]``.
 
-Measures, in this run on this machine, the default preset's scanned epoch
+Measures, in this run on this machine, the ``ideal`` preset's scanned epoch
+(the task of #3's target; the ``default`` preset adds an onboard filter)
 (act, step every world, store, one gradient update per iteration) with a full
 replay, for each world count:
 
@@ -41,10 +42,10 @@ def measure(num_envs: int, iterations: int, learn: bool, devices: int, repeats: 
     from sourceseek_jax import observation
     from sourceseek_jax import replay as replay_lib
     from sourceseek_jax.agents.dqn.train import make_train
-    from sourceseek_jax.config import Config, default_config
+    from sourceseek_jax.config import Config, ideal_config
     from sourceseek_jax.sharding import make_mesh
 
-    base = default_config()
+    base = ideal_config()
     env = dataclasses.replace(base.env, num_envs=num_envs)
     train = dataclasses.replace(
         base.train, iterations_per_epoch=iterations, learning_starts=0, updates_per_iteration=1 if learn else 0
@@ -103,7 +104,7 @@ def plot(results: list[dict], path: str) -> None:
     ax.set_xscale("log", base=2)
     ax.set_xlabel("worlds")
     ax.set_ylabel("env steps / s")
-    ax.set_title("Training throughput (default preset, 10 physics steps per action)")
+    ax.set_title("Training throughput (ideal preset, 10 physics steps per action)")
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()

@@ -15,6 +15,7 @@ _EXPORTS = {
     "TrainConfig": "sourceseek_jax.config",
     "default_config": "sourceseek_jax.config",
     "heat_signal": "sourceseek_jax.sensing",
+    "ideal_config": "sourceseek_jax.config",
     "reward_terms": "sourceseek_jax.reward",
     "seed_config": "sourceseek_jax.config",
     "signal_strength": "sourceseek_jax.sensing",

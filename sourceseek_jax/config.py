@@ -474,29 +474,37 @@ class Config:
         return self.train.replay_capacity // self.env.num_envs
 
 
-def default_config() -> Config:
-    """The ``default`` preset: tuned so the agent finds the source."""
-    return Config(env=EnvConfig(), train=TrainConfig())
-
-
-#: The realistic task of the ``field`` preset: every world draws its sensing from
-#: these ranges (noise fresh each step), 120 trunks per 100 m x 100 m, and the
-#: drone knows where it is in the search area and keeps a particle filter.
-FIELD_TASK = {
+#: The realistic task of the ``default`` preset: every world draws its sensing from
+#: these ranges (noise fresh each step), 120 trunks per 100 m x 100 m; the episode
+#: allows 20 s of search besides the flight; the drone knows where it is in the
+#: search area and keeps a particle filter, whose estimate and the free heading
+#: toward it the network reads.
+REALISTIC_TASK = {
     "signal_noise_std": (0.0, 0.15),
     "los_attenuation": (0.6, 1.0),
     "source_speed_mps": (0.0, 1.2),
     "arena_size_m": (30.0, 100.0),
     "num_trees": 120,
+    "search_time_s": 20.0,
     "observe_position": True,
     "belief_particles": 256,
+    "belief_steering": True,
 }
 
 
-def field_config() -> Config:
-    """The ``field`` preset: the realistic task (``FIELD_TASK``) with the default learner, half of
+def default_config() -> Config:
+    """The ``default`` preset: the realistic task (``REALISTIC_TASK``), learned in 120 epochs, half of
     whose exploration follows the onboard filter's estimate (``explore_guide``)."""
-    return Config(env=EnvConfig(**FIELD_TASK), train=TrainConfig(explore_guide=0.5))
+    return Config(
+        env=EnvConfig(**REALISTIC_TASK),
+        train=TrainConfig(epochs=120, explore_guide=0.5, eval_every_epochs=40),
+    )
+
+
+def ideal_config() -> Config:
+    """The ``ideal`` preset: the fields' own defaults, the ideal sensor and a person standing still
+    (40 trunks in 40 m), tuned so the agent finds the source; the default preset before the realistic task."""
+    return Config(env=EnvConfig(), train=TrainConfig())
 
 
 def seed_config() -> Config:
@@ -530,4 +538,4 @@ def seed_config() -> Config:
     )
 
 
-PRESETS = {"default": default_config, "field": field_config, "seed": seed_config}
+PRESETS = {"default": default_config, "ideal": ideal_config, "seed": seed_config}

@@ -120,9 +120,10 @@ def make_forest(xy, radius, height=20.0) -> Forest:
 #: Flags of the smallest run that still exercises everything (a forest, learning from
 #: iteration 4 on, replay wrap-around, two devices, 16 validation worlds).  The training
 #: tests share it, so with the compilation cache above each of its programs (the
-#: validation's too) compiles once per test run.
+#: validation's too) compiles once per test run.  It is the ideal task: the default
+#: preset's onboard filter and 500-step episodes would make every validation slow.
 TINY_ARGV = [
-    "--num-envs", "16", "--num-trees", "10", "--iterations-per-epoch", "8", "--learning-starts", "4",
+    "--preset", "ideal", "--num-envs", "16", "--num-trees", "10", "--iterations-per-epoch", "8", "--learning-starts", "4",
     "--replay-capacity", "256", "--batch-size", "16", "--hidden", "32,16", "--conv-features", "4,4,4",
     "--eval-episodes", "16", "--no-progress",
 ]  # fmt: skip

@@ -29,7 +29,9 @@ ROOT = Path(__file__).resolve().parent.parent
         (["--preset", "best"], "--preset"),
         (["--control-period-s", "0.03"], "--control-period-s"),
         (["--replay-capacity", "10"], "--replay-capacity"),
-        (["--explore-guide", "0.5"], "--explore-guide"),  # no onboard filter to follow
+        (["--preset", "ideal", "--explore-guide", "0.5"], "--explore-guide"),  # no onboard filter to follow
+        (["--preset", "ideal", "--belief-steering", "true"], "--belief-steering"),
+        (["--search-time-s", "-5"], "--search-time-s"),
     ],
 )
 def test_bad_arguments_one_line_exit_2_nothing_written(argv, needle, tmp_path, capsys):

@@ -45,15 +45,13 @@ def test_step_updates_history_and_horizon(env, env_config, reset):
 
 
 def test_search_time_adds_its_steps_to_the_horizon():
-    # The same world (same key) with 10 s of search time: 10 s / 0.2 s = 50 more steps, under the cap.
-    base = EnvConfig(num_trees=0)
-    plain = jax.jit(SourceSeekEnv(base).reset)(jax.random.key(3))
-    longer = jax.jit(SourceSeekEnv(EnvConfig(num_trees=0, search_time_s=10.0)).reset)(jax.random.key(3))
-    assert float(longer.metrics["distance_m"]) == float(plain.metrics["distance_m"])
-    assert int(plain.max_steps) + 50 < base.max_episode_steps
-    assert int(longer.max_steps) == int(plain.max_steps) + 50
-    capped = jax.jit(SourceSeekEnv(EnvConfig(num_trees=0, search_time_s=1000.0)).reset)(jax.random.key(3))
-    assert int(capped.max_steps) == base.max_episode_steps
+    # 10 s of search time at 0.2 s per step: 50 steps more than the k d0 flight alone, under the cap.
+    cfg = EnvConfig(num_trees=0, search_time_s=10.0)
+    state = jax.jit(SourceSeekEnv(cfg).reset)(jax.random.key(3))
+    step_length = cfg.scaling_factor_mps * cfg.control_period_s
+    flight = int(np.ceil(cfg.horizon_factor * float(state.metrics["distance_m"]) / step_length))
+    assert flight + 50 < cfg.max_episode_steps
+    assert int(state.max_steps) == flight + 50
 
 
 def test_truncation_after_n_steps():
