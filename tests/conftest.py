@@ -123,7 +123,8 @@ def make_forest(xy, radius, height=20.0) -> Forest:
 #: validation's too) compiles once per test run.  It is the ideal task: the default
 #: preset's onboard filter and 500-step episodes would make every validation slow.
 TINY_ARGV = [
-    "--preset", "ideal", "--num-envs", "16", "--num-trees", "10", "--iterations-per-epoch", "8", "--learning-starts", "4",
+    "--preset", "ideal",
+    "--num-envs", "16", "--num-trees", "10", "--iterations-per-epoch", "8", "--learning-starts", "4",
     "--replay-capacity", "256", "--batch-size", "16", "--hidden", "32,16", "--conv-features", "4,4,4",
     "--eval-episodes", "16", "--no-progress",
 ]  # fmt: skip
