@@ -193,8 +193,9 @@ def main(argv=None):
     )
     one = sps(n0, 1)
     what = f"#3 target >= 20,000 env steps/s at {n0} worlds, one XLA device"
-    print(f"{what}: {'meets' if one >= 20000 else 'MISSES'} ({one:,})")
-    print(f"compile < 60 s: {'meets' if compile_s < 60 else 'MISSES'} ({compile_s:.1f} s)")
+    print(f"{what}: {'meets' if one >= TARGETS['train_1dev_512'] else 'MISSES'} ({one:,})")
+    compiled = "meets" if compile_s < TARGETS["compile_s"] else "MISSES"
+    print(f"compile < {TARGETS['compile_s']} s: {compiled} ({compile_s:.1f} s)")
     os.makedirs(args.out, exist_ok=True)
     path = os.path.join(args.out, "train_throughput.png")
     plot(results, path)

@@ -29,6 +29,11 @@ def horizontal_clearance(obs: jax.Array, config: EnvConfig) -> jax.Array:
     return steering.clearance_ahead(obs[observation.layout(config)["depth"]], config)
 
 
+def free_headings(obs: jax.Array, config: EnvConfig) -> jax.Array:
+    """(4,) bool: the horizontal headings whose corridor is clear (``steering.free_headings``)."""
+    return steering.free_headings(obs[observation.layout(config)["depth"]], config)
+
+
 def random_policy(config: EnvConfig) -> FunctionPolicy:
     """A uniformly random action every step."""
     return memoryless(lambda obs, key: jax.random.randint(key, (), 0, NUM_ACTIONS))
@@ -132,7 +137,7 @@ def gradient_policy(
         slot = heading
         if avoid:
             preference = (heading + jnp.array([0, 1, 3, 2])) % 4
-            free = horizontal_clearance(obs, config)[preference] >= steering.CLEARANCE_M
+            free = free_headings(obs, config)[preference]
             slot = jnp.where(jnp.any(free), preference[jnp.argmax(free)], heading)
         return horizontal[slot].astype(jnp.int32), memory
 
@@ -255,7 +260,7 @@ def ranging_policy(config: EnvConfig, memory_size: int = 128, explore_steps: int
         if (bound := _search_bound(obs, config)) is not None:  # the source stands in the search area
             estimate = jnp.clip(estimate, -bound, bound)
         fitted = memory.fitted | determined
-        free = horizontal_clearance(obs, config) >= steering.CLEARANCE_M
+        free = free_headings(obs, config)
         toward = steering.toward(estimate - pos, free)
         explore = _exploring(memory.heading, count, explore_steps, free)
         action = horizontal[jnp.where(fitted & (count > explore_steps), toward, explore)]
@@ -313,7 +318,7 @@ def particle_filter_policy(
         belief = belief_lib.update(memory.belief, key, pos, altitude, obs[lay["signal"]][0], model, bound)
         new = ParticleMemory(pos, velocity, belief, memory.heading)
 
-        free = horizontal_clearance(obs, config) >= steering.CLEARANCE_M
+        free = free_headings(obs, config)
         explore = _exploring(memory.heading, belief.count, explore_steps, free)
         toward = steering.toward(belief_lib.mean(belief) - pos, free)
         slot = jnp.where(belief.count > 2 * explore_steps, toward, explore)
@@ -338,7 +343,7 @@ def belief_policy(config: EnvConfig) -> FunctionPolicy:
 
     def act(obs, key):
         bearing = obs[lay["belief"]][:2]  # the unit vector to the estimate (zero while it is here)
-        free = horizontal_clearance(obs, config) >= steering.CLEARANCE_M
+        free = free_headings(obs, config)
         return horizontal[steering.toward(bearing, free)].astype(jnp.int32)
 
     return memoryless(act)
@@ -350,7 +355,7 @@ def oracle_policy(config: EnvConfig) -> FunctionPolicy:
 
     def act(state, key):
         to_source = state.source_pos[:2] - state.data.qpos[:2]
-        free = horizontal_clearance(state.obs, config) >= steering.CLEARANCE_M
+        free = free_headings(state.obs, config)
         return horizontal[steering.toward(to_source, free)]
 
     return memoryless(act, privileged=True)
