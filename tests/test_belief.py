@@ -6,6 +6,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from sourceseek_jax import belief as belief_lib
 from sourceseek_jax import observation
@@ -49,6 +51,22 @@ def test_systematic_resampling_keeps_the_weighted_particles():
     np.testing.assert_array_equal(counts, [2, 1, 1, 0])
     # Fewer than N: the draws of a resampling that leaves room for fresh particles.
     np.testing.assert_array_equal(systematic_resample(key, jnp.log(jnp.array([0.5, 0.0, 0.0, 0.5])), 2), [0, 3])
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    weights=st.lists(st.floats(0.0, 1.0), min_size=2, max_size=64).filter(lambda w: sum(w) > 1e-3),
+    seed=st.integers(0, 2**31 - 1),
+    share=st.floats(0.1, 1.0),
+)
+def test_systematic_resampling_draws_each_particle_its_share_rounded_one_way(weights, seed, share):
+    """The defining property: of m draws, particle i gets floor(m w_i) or ceil(m w_i), in order, m in all."""
+    count = max(1, round(share * len(weights)))
+    picked = np.asarray(systematic_resample(jax.random.key(seed), jnp.log(jnp.asarray(weights)), count))
+    probs = np.asarray(weights) / np.sum(weights)
+    copies = np.bincount(picked, minlength=len(weights))
+    assert len(picked) == count and np.all(np.diff(picked) >= 0)
+    assert np.all(copies >= np.floor(count * probs - 1e-4)) and np.all(copies <= np.ceil(count * probs + 1e-4))
 
 
 @pytest.mark.parametrize("reseed", [True, False], ids=["reseeded", "not"])
