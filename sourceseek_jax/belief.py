@@ -75,12 +75,12 @@ def systematic_resample(key: jax.Array, log_weights: jax.Array, count: int | Non
     n = log_weights.shape[0]
     count = count or n
     cumulative = jnp.cumsum(jax.nn.softmax(log_weights))
-    # Point j = (u + j) / count takes the first particle whose cumulative weight reaches it: the number
+    # Point j = (u + j) / count takes the first particle whose cumulative weight C_i reaches it: the number
     # of cumulative weights below it.  Those below point j are the i with j > count C_i - u, so one
     # histogram of floor(count C_i - u) + 1 and its running sum give every index at once: under vmap a
     # scatter and a cumsum are a third of the time of a search's gathers.
-    first_above = jnp.floor(count * cumulative - jax.random.uniform(key, ())).astype(jnp.int32) + 1
-    below = jnp.cumsum(jnp.zeros(count + 1, jnp.int32).at[jnp.clip(first_above, 0, count)].add(1))[:count]
+    first_point_above = jnp.floor(count * cumulative - jax.random.uniform(key, ())).astype(jnp.int32) + 1
+    below = jnp.cumsum(jnp.zeros(count + 1, jnp.int32).at[jnp.clip(first_point_above, 0, count)].add(1))[:count]
     return jnp.minimum(below, n - 1)
 
 
