@@ -1,5 +1,7 @@
 """env: one world's reset and step: observation, history, horizon, goal, collisions, clearance."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -52,6 +54,12 @@ def test_search_time_adds_its_steps_to_the_horizon():
     flight = int(np.ceil(cfg.horizon_factor * float(state.metrics["distance_m"]) / step_length))
     assert flight + 50 < cfg.max_episode_steps
     assert int(state.max_steps) == flight + 50
+    # No search time is the flight alone (the same world), and a long one stops at the cap.
+    plain = jax.jit(SourceSeekEnv(dataclasses.replace(cfg, search_time_s=0.0)).reset)(jax.random.key(3))
+    assert float(plain.metrics["distance_m"]) == float(state.metrics["distance_m"])
+    assert int(plain.max_steps) == flight
+    capped = jax.jit(SourceSeekEnv(dataclasses.replace(cfg, search_time_s=1000.0)).reset)(jax.random.key(3))
+    assert int(capped.max_steps) == cfg.max_episode_steps
 
 
 def test_truncation_after_n_steps():
