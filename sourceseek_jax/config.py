@@ -415,6 +415,12 @@ class TrainConfig:
         "clearance shaping k per metre, Phi = -k max(0, margin - clearance); learning only; 0 is off",
         at_least(0),
     )
+    altitude_shaping: float = param(
+        0.0,
+        "altitude shaping k per metre, F = gamma Phi(s') - Phi(s), Phi = -k z (the drone's height); learning only; "
+        "0 is off",
+        at_least(0),
+    )
     clearance_penalty: float = param(
         0.5,
         "learning only: cost per step and metre of clearance short of the margin after the step; 0 is off",

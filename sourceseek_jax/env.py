@@ -30,6 +30,7 @@ _SOURCE_CANDIDATES = 16
 OUTCOME_METRICS = (
     "distance_m",
     "clearance_m",
+    "altitude_m",
     "signal",
     "success",
     "collision",
@@ -178,6 +179,7 @@ class SourceSeekEnv:
         metrics = {k: jnp.zeros((), jnp.float32) for k in self.metric_names}
         metrics["distance_m"] = sensed["distance_m"]
         metrics["clearance_m"] = clearance(start, forest, cfg, arena)
+        metrics["altitude_m"] = start[2]
         metrics["signal"] = sensed["signal"]
         return EnvState(
             data=self.quadrotor.init_data(start),
@@ -268,6 +270,7 @@ class SourceSeekEnv:
             **{reward_lib.metric_name(name): terms[name] for name in reward_lib.TASK_TERMS},
             "distance_m": sensed["distance_m"],
             "clearance_m": free,
+            "altitude_m": pos[2],
             "signal": sensed["signal"],
             "success": (reached & ~collided).astype(jnp.float32),
             "collision": collided.astype(jnp.float32),

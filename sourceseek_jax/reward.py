@@ -92,6 +92,11 @@ def _clearance_shaping(cfg: TrainConfig, before, after):
     return cfg.gamma * -_clearance_short(cfg, after["clearance_m"]) + _clearance_short(cfg, before["clearance_m"])
 
 
+def _altitude_shaping(cfg: TrainConfig, before, after):
+    """F = gamma Phi(s') - Phi(s) with Phi = -z, the drone's height above the ground."""
+    return before["altitude_m"] - cfg.gamma * after["altitude_m"]
+
+
 def _clearance_penalty(cfg: TrainConfig, before, after):
     """Minus the metres of clearance short of the margin after the step."""
     return -_clearance_short(cfg, after["clearance_m"])
@@ -110,6 +115,7 @@ def _task(cfg: TrainConfig, before, after):
 LEARNING_TERMS = {
     "distance_shaping": _distance_shaping,
     "clearance_shaping": _clearance_shaping,
+    "altitude_shaping": _altitude_shaping,
     "clearance_penalty": _clearance_penalty,
     "collision": _collision_again,
     "task": _task,
@@ -126,6 +132,7 @@ def learning_scales(cfg: TrainConfig) -> dict[str, float]:
     return {
         "distance_shaping": cfg.distance_shaping,
         "clearance_shaping": cfg.clearance_shaping,
+        "altitude_shaping": cfg.altitude_shaping,
         "clearance_penalty": cfg.clearance_penalty,
         "collision": cfg.reward_scale * (cfg.collision_weight - 1.0),
         "task": cfg.reward_scale,
@@ -137,8 +144,9 @@ def learning_reward(cfg: TrainConfig, before: Mapping, after: Mapping) -> jax.Ar
 
     Args:
       cfg: the learner's scales.
-      before: ``distance_m`` and ``clearance_m`` of the state the action was taken in.
-      after: the step's env metrics (``distance_m``, ``clearance_m``,
+      before: ``distance_m``, ``clearance_m`` and ``altitude_m`` of the state the action was taken in
+        (each read only when its term's weight is not 0).
+      after: the step's env metrics (``distance_m``, ``clearance_m``, ``altitude_m``,
         ``reward/collision``) and its task ``reward``.
 
     The distance shaping is F = gamma Phi(s') - Phi(s) with Phi = -k d, the
@@ -152,7 +160,13 @@ def learning_reward(cfg: TrainConfig, before: Mapping, after: Mapping) -> jax.Ar
     each step towards a trunk, the ground or a wall inside the margin costs at
     once, each step away earns it back, so passing close is free and a crash
     pays k m on top of its reward, spread over the approach instead of arriving
-    only with the rare terminal transition.  The clearance penalty is not a
+    only with the rare terminal transition.  The altitude shaping has the
+    same form with Phi = -k z, z the drone's height: a climb costs at once and
+    the descent earns it back.  The person's heat centre is low
+    (``source_height_m``) and the goal is a 3-D radius, so a drone that
+    climbs while it is unsure has climbed away from the catch; without this
+    term the cost of that arrives only as a missed goal many steps later.
+    The clearance penalty is not a
     shaping: it charges every step that ends closer than the margin, so it
     changes what is best (keep a margin) where the shaping only speeds learning
     up.  The task's reward, and every reported return, is not touched.

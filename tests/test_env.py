@@ -25,6 +25,7 @@ def test_observation_layout_and_no_source(env, env_config, reset):
     assert sum(s.stop - s.start for s in layout.values()) == observation.size(env_config)
     np.testing.assert_allclose(state.obs[layout["signal"]], state.metrics["signal"])
     np.testing.assert_allclose(state.obs[layout["altitude"]], env_config.start_altitude_m)
+    assert float(state.metrics["altitude_m"]) == env_config.start_altitude_m
     depth = state.obs[layout["depth"]]
     assert np.all((depth >= 0) & (depth <= 1))
     # The same key gives the same world.
@@ -44,6 +45,8 @@ def test_step_updates_history_and_horizon(env, env_config, reset):
     one_hot = np.asarray(state.obs[layout["action_history"]]).reshape(env_config.history_length, 7)
     assert one_hot[0, 0] == 1 and one_hot[0].sum() == 1 and one_hot[1:].sum() == 0
     assert int(state.step_count) == 1
+    # The height the altitude shaping reads is the one the observation reports.
+    assert float(state.metrics["altitude_m"]) == float(state.data.qpos[2]) == float(state.obs[layout["altitude"]][0])
 
 
 def test_search_time_adds_its_steps_to_the_horizon():

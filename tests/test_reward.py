@@ -1,5 +1,7 @@
 """reward: the task's terms and the learning-only terms, with hand-computed values."""
 
+import dataclasses
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -81,6 +83,62 @@ def test_clearance_shaping_hand_values():
     before = {"distance_m": jnp.float32(5.0)}
     after = {"reward": jnp.float32(0.0), "distance_m": 5.0, "reward/collision": 0.0}
     assert float(learning_reward(plain, before, after)) == 0.0
+
+
+def test_altitude_shaping_hand_values():
+    from sourceseek_jax.reward import learning_reward
+
+    cfg = TrainConfig(
+        reward_scale=0.01,
+        distance_shaping=0.0,
+        gamma=0.9,
+        clearance_shaping=0.0,
+        clearance_penalty=0.0,
+        altitude_shaping=0.5,
+    )
+
+    def step(z_before, z_after):
+        before = {"distance_m": jnp.float32(5.0), "altitude_m": jnp.float32(z_before)}
+        after = {"reward": jnp.float32(0.0), "distance_m": 5.0, "reward/collision": 0.0, "altitude_m": z_after}
+        return float(learning_reward(cfg, before, after))
+
+    # A 0.4 m climb from 2 m: Phi goes -0.5 * 2 -> -0.5 * 2.4, F = 0.9 * -1.2 + 1.0.
+    assert step(2.0, 2.4) == pytest.approx(-0.08)
+    # The descent back earns more than the climb cost (the discount on the way up).
+    assert step(2.4, 2.0) == pytest.approx(0.3)
+    # Level flight earns the discount on the height held, (1 - gamma) k z: what it would get by descending
+    # later, so the shaping sums over any path to k (z_0 - gamma^T z_T) (the property test below).
+    assert step(3.0, 3.0) == pytest.approx(0.15)
+    # It adds to the task reward and the other shaping, weighted by its own k alone.
+    both = dataclasses.replace(cfg, distance_shaping=0.1)
+    before = {"distance_m": jnp.float32(10.0), "altitude_m": jnp.float32(2.0)}
+    after = {"reward": jnp.float32(-0.009), "distance_m": 9.0, "reward/collision": 0.0, "altitude_m": 2.4}
+    expected = 0.01 * -0.009 + 0.1 * (10.0 - 0.9 * 9.0) + 0.5 * (2.0 - 0.9 * 2.4)
+    assert float(learning_reward(both, before, after)) == pytest.approx(expected, rel=1e-5)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(0.3, 8.0), min_size=2, max_size=20))
+def test_altitude_shaping_sums_to_the_first_height_less_the_discounted_last(heights):
+    from sourceseek_jax.reward import learning_reward
+
+    gamma, k = 0.95, 0.5
+    cfg = TrainConfig(
+        distance_shaping=0.0, gamma=gamma, clearance_shaping=0.0, clearance_penalty=0.0, altitude_shaping=k
+    )
+    zero = {"reward": jnp.float32(0.0), "distance_m": 5.0, "reward/collision": 0.0}
+    discounted = sum(
+        gamma**t
+        * float(
+            learning_reward(
+                cfg, {"distance_m": 5.0, "altitude_m": jnp.float32(z0)}, {**zero, "altitude_m": jnp.float32(z1)}
+            )
+        )
+        for t, (z0, z1) in enumerate(zip(heights[:-1], heights[1:], strict=True))
+    )
+    # Potential-based: the discounted sum telescopes to k (z_0 - gamma^T z_T), whatever the path.
+    expected = k * (heights[0] - gamma ** (len(heights) - 1) * heights[-1])
+    assert discounted == pytest.approx(expected, rel=1e-4, abs=1e-4)
 
 
 @JIT_VARIANTS

@@ -160,7 +160,11 @@ def make_iteration(
         actions = act(carry.train.params, carry.env.obs, k_act, eps)
         env = vec.step(carry.env, actions)
         done = env.terminated | env.truncated
-        before = {"distance_m": carry.env.distance_m, "clearance_m": carry.env.clearance_m}
+        before = {
+            "distance_m": carry.env.distance_m,
+            "clearance_m": carry.env.clearance_m,
+            "altitude_m": carry.env.data.qpos[..., 2],
+        }
         learning_reward = reward_lib.learning_reward(cfg, before, {**env.metrics, "reward": env.reward})
         replay = replay_lib.add(carry.replay, carry.env.obs, actions, learning_reward, env.terminated, done)
         # The update is computed every iteration and kept from learning_starts on.  A
