@@ -500,10 +500,11 @@ REALISTIC_TASK = {
 
 def default_config() -> Config:
     """The ``default`` preset: the realistic task (``REALISTIC_TASK``), learned in 120 epochs, half of
-    whose exploration follows the onboard filter's estimate (``explore_guide``)."""
+    whose exploration follows the onboard filter's estimate (``explore_guide``), with each climb
+    charged at once (``altitude_shaping``)."""
     return Config(
         env=EnvConfig(**REALISTIC_TASK),
-        train=TrainConfig(epochs=120, explore_guide=0.5, eval_every_epochs=40),
+        train=TrainConfig(epochs=120, explore_guide=0.5, altitude_shaping=0.5, eval_every_epochs=40),
     )
 
 
