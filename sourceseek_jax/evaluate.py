@@ -7,6 +7,8 @@ greedy agent (each seed of a ``--num-seeds`` run) and with every searcher
 (the same worlds for all), prints a table and writes ``eval.json`` (and, with
 ``--plots``, trajectories.png) into the run directory.  ``--sweep NAME`` flies
 them over a range of one world setting instead and writes a table and a PNG.
+``--out FILE.json`` writes the report there instead (a sweep's PNG beside it,
+``FILE.png``), so evaluating a variant does not replace the run's own report.
 
 The worlds of each split, the rollouts and the rows come from ``heldout``.
 """
@@ -236,12 +238,19 @@ def main(argv=None) -> int:
         + "; ".join(f"{k}: {f} in {', '.join(f'{v:g}' for v in vs)}" for k, (f, vs) in SWEEPS.items()),
     )
     parser.add_argument("--plots", action="store_true", help="also write trajectories.png")
+    parser.add_argument(
+        "--out",
+        help="where the report goes, a .json file in an existing directory (default: eval.json, or "
+        "sweep_<name>.json, in the run directory); a sweep's PNG and --plots' trajectories go beside it",
+    )
     add_world_flags(parser)
     try:
         args = parser.parse_args(argv)
         if args.episodes < 1:
             raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
         wanted = chosen_policies(args.policies, "--policies")
+        if args.out is not None:
+            _check_out(Path(args.out))
         run, env_config, overrides = load_checked_run(args)
         run_dir, given = run.directory, world_overrides(args)
         if args.sweep:
@@ -274,11 +283,13 @@ def main(argv=None) -> int:
         from sourceseek_jax.plots import plot_sweep
 
         summary = {**common, "sweep": args.sweep, **sweep}
-        summary["plot"] = str(plot_sweep(sweep, run_dir / f"sweep_{args.sweep}.png"))
-        out = write_atomic(run_dir / f"sweep_{args.sweep}.json", json.dumps(summary, indent=2) + "\n")
+        report = Path(args.out) if args.out else run_dir / f"sweep_{args.sweep}.json"
+        summary["plot"] = str(plot_sweep(sweep, report.with_suffix(".png")))
+        out = write_atomic(report, json.dumps(summary, indent=2) + "\n")
         print(f"wrote {out} and {summary['plot']}")
         return 0
 
+    report = Path(args.out) if args.out else run_dir / "eval.json"
     policies = {**agents, **_pick(baseline_policies(env_config, task), wanted)}
     rows = evaluate_policies(env_config, policies, args.episodes, args.eval_seed, args.split, task)
     print(format_table(rows))
@@ -296,10 +307,23 @@ def main(argv=None) -> int:
         shown = {n: p for n, p in policies.items() if not n.startswith("agent/") or n == "agent/seed0"}
         paths = fly_all(env, shown, keys, record_path=True)
         worlds = jax.device_get(jax.jit(jax.vmap(env.reset))(keys))
-        summary["plots"] = [str(plot_trajectories(env_config, worlds, paths, run_dir / "trajectories.png"))]
-    out = write_atomic(run_dir / "eval.json", json.dumps(summary, indent=2) + "\n")
+        picture = report.with_name(report.stem + "_trajectories.png") if args.out else run_dir / "trajectories.png"
+        summary["plots"] = [str(plot_trajectories(env_config, worlds, paths, picture))]
+    out = write_atomic(report, json.dumps(summary, indent=2) + "\n")
     print(f"wrote {out}")
     return 0
+
+
+def _check_out(path: Path) -> None:
+    """A ``UsageError`` unless ``--out`` names a .json file in a directory that exists."""
+    from sourceseek_jax.errors import UsageError
+
+    if path.suffix != ".json":
+        raise UsageError(f"--out {path}: must be a .json file")
+    if not path.parent.is_dir():
+        raise UsageError(f"--out {path}: no directory {path.parent}")
+    if path.is_dir():
+        raise UsageError(f"--out {path}: is a directory")
 
 
 def _replaced(task: EnvConfig, overrides: dict, sweep: str) -> EnvConfig:

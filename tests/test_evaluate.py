@@ -139,6 +139,25 @@ def test_a_sweep_writes_a_table_and_a_plot_for_every_value(two_seed_run, capsys,
     assert "success_rate against los_attenuation" in printed
 
 
+def test_out_puts_the_report_elsewhere_and_leaves_the_runs_own(two_seed_run, tmp_path):
+    from sourceseek_jax import evaluate
+
+    base = ["--run", str(two_seed_run), "--episodes", "6", "--policies", "oracle"]
+    assert evaluate.main(base) == 0
+    own = (two_seed_run / "eval.json").read_bytes()
+    variant = tmp_path / "variant.json"
+    assert evaluate.main([*base, "--signal-noise-std", "0.1", "--out", str(variant)]) == 0
+    assert json.loads(variant.read_text())["env_overrides"] == {"signal_noise_std": [0.1]}
+    assert (two_seed_run / "eval.json").read_bytes() == own  # the run's own report is untouched
+    # A sweep's report and its plot both go to --out's name.
+    before = sorted(p.name for p in two_seed_run.iterdir())
+    swept = tmp_path / "speed.json"
+    assert evaluate.main([*base, "--sweep", "speed", "--out", str(swept)]) == 0
+    assert json.loads(swept.read_text())["field"] == "source_speed_mps"
+    assert (tmp_path / "speed.png").stat().st_size > 1000
+    assert sorted(p.name for p in two_seed_run.iterdir()) == before
+
+
 @pytest.mark.parametrize(
     "extra,needle",
     [
@@ -149,6 +168,8 @@ def test_a_sweep_writes_a_table_and_a_plot_for_every_value(two_seed_run, capsys,
         (["--sweep", "noise", "--signal-noise-std", "0.1"], "--signal-noise-std"),
         (["--sweep", "trees", "--arena-size-m", "20"], "--sweep trees"),
         (["--checkpoint", "newest"], "--checkpoint"),
+        (["--out", "report.txt"], "--out report.txt: must be a .json"),
+        (["--out", "no/such/dir/report.json"], "--out no/such/dir/report.json: no directory"),
     ],
 )
 def test_bad_evaluate_input_is_one_line_and_exit_2(tiny_run, extra, needle, capsys):
