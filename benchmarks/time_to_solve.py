@@ -314,17 +314,23 @@ def main(argv=None):
         print("(* stopped at its wall budget)")
     print(json.dumps(result))
     if ours is not None:
-        _verdicts(result, sb3 is not None)
+        _verdicts(result, sb3 is not None, whole_run=not shlex.split(args.ours_args))
 
 
-def _verdicts(result: dict, with_sb3: bool) -> None:
+def _verdicts(result: dict, with_sb3: bool, whole_run: bool = True) -> None:
+    """Prints each target's verdict; the whole run's only for the preset's own run (``whole_run``: no
+    ``--ours-args``, which may cut it short)."""
+
     def say(ok: bool, what: str, figure: str) -> None:
         print(f"{what}: {'meets' if ok else 'MISSES'} ({figure})")
 
     to95 = result["ours_to_95_s"]
     say(to95 is not None and to95 <= TARGETS["ours_to_95_s"], "ours to 95% <= 60 s", _fmt(to95))
     run = result["ours_run_s"]
-    say(run is not None and run <= TARGETS["ours_run_s"], "whole run <= 180 s", _fmt(run))
+    if whole_run:
+        say(run is not None and run <= TARGETS["ours_run_s"], "whole run <= 180 s", _fmt(run))
+    else:
+        print(f"whole run <= 180 s: not judged (--ours-args changed the preset's run; it took {_fmt(run)})")
     compile_s = result["ours_compile_s"]
     say(compile_s is not None and compile_s <= TARGETS["compile_s"], "compile <= 15 s", _fmt(compile_s))
     if with_sb3:
