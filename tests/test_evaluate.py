@@ -142,20 +142,22 @@ def test_a_sweep_writes_a_table_and_a_plot_for_every_value(two_seed_run, capsys,
 def test_out_puts_the_report_elsewhere_and_leaves_the_runs_own(two_seed_run, tmp_path):
     from sourceseek_jax import evaluate
 
-    base = ["--run", str(two_seed_run), "--episodes", "6", "--policies", "oracle"]
-    assert evaluate.main(base) == 0
-    own = (two_seed_run / "eval.json").read_bytes()
+    run = tmp_path / "r"
+    shutil.copytree(two_seed_run, run)
+    own = '{"the run": "its own report"}\n'
+    (run / "eval.json").write_text(own)
+    base = ["--run", str(run), "--episodes", "6", "--policies", "oracle"]
     variant = tmp_path / "variant.json"
     assert evaluate.main([*base, "--signal-noise-std", "0.1", "--out", str(variant)]) == 0
     assert json.loads(variant.read_text())["env_overrides"] == {"signal_noise_std": [0.1]}
-    assert (two_seed_run / "eval.json").read_bytes() == own  # the run's own report is untouched
-    # A sweep's report and its plot both go to --out's name.
-    before = sorted(p.name for p in two_seed_run.iterdir())
+    assert (run / "eval.json").read_text() == own
+    # A sweep's report and its plot both go to --out's name, nothing into the run.
+    before = sorted(p.name for p in run.iterdir())
     swept = tmp_path / "speed.json"
     assert evaluate.main([*base, "--sweep", "speed", "--out", str(swept)]) == 0
     assert json.loads(swept.read_text())["field"] == "source_speed_mps"
     assert (tmp_path / "speed.png").stat().st_size > 1000
-    assert sorted(p.name for p in two_seed_run.iterdir()) == before
+    assert sorted(p.name for p in run.iterdir()) == before
 
 
 @pytest.mark.parametrize(
