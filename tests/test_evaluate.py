@@ -109,7 +109,7 @@ def test_a_multi_seed_run_is_reported_per_seed_and_over_seeds(two_seed_run, caps
         assert name in printed
 
 
-def test_a_sweep_writes_a_table_and_a_plot_for_every_value(two_seed_run, capsys, monkeypatch):
+def test_a_sweep_writes_a_table_and_a_plot_for_every_value(two_seed_run, tmp_path, capsys, monkeypatch):
     from sourceseek_jax import evaluate, heldout, runs
 
     built = []  # the (world, task) of every env the sweep flies
@@ -121,13 +121,15 @@ def test_a_sweep_writes_a_table_and_a_plot_for_every_value(two_seed_run, capsys,
 
     monkeypatch.setattr(heldout, "SourceSeekEnv", Spy)
     argv = ["--run", str(two_seed_run), "--sweep", "occlusion", "--episodes", "8", "--policies", "agent,oracle"]
-    assert evaluate.main(argv) == 0
+    before = sorted(p.name for p in two_seed_run.iterdir())
+    assert evaluate.main([*argv, "--out", str(tmp_path / "occlusion.json")]) == 0
+    assert sorted(p.name for p in two_seed_run.iterdir()) == before  # --out: nothing written into the run
     # The worlds move; the drone is built for the run's task and is not told the value.
     task = runs.load_run_config(two_seed_run).env
     assert [w.los_attenuation for w, _ in built] == [(v, v) for v in (1.0, 0.8, 0.6)]
     assert all(t == task for _, t in built)
     printed = capsys.readouterr().out
-    sweep = json.loads((two_seed_run / "sweep_occlusion.json").read_text())
+    sweep = json.loads((tmp_path / "occlusion.json").read_text())
     assert sweep["field"] == "los_attenuation" and sweep["values"] == [1.0, 0.8, 0.6]
     assert sweep["split"] == "val"
     assert set(sweep["success_rate"]) == {"agent", "oracle"} and len(sweep["success_rate"]["oracle"]) == 3
@@ -135,7 +137,7 @@ def test_a_sweep_writes_a_table_and_a_plot_for_every_value(two_seed_run, capsys,
     for v in range(3):  # the agent's row is its mean over the seeds
         mean = np.mean([per_seed[f"agent/seed{i}"]["success_rate"][v] for i in (0, 1)])
         assert sweep["success_rate"]["agent"][v] == pytest.approx(mean)
-    assert (two_seed_run / "sweep_occlusion.png").stat().st_size > 1000
+    assert (tmp_path / "occlusion.png").stat().st_size > 1000  # beside the report
     assert "success_rate against los_attenuation" in printed
 
 
@@ -146,18 +148,14 @@ def test_out_puts_the_report_elsewhere_and_leaves_the_runs_own(two_seed_run, tmp
     shutil.copytree(two_seed_run, run)
     own = '{"the run": "its own report"}\n'
     (run / "eval.json").write_text(own)
-    base = ["--run", str(run), "--episodes", "6", "--policies", "oracle"]
-    variant = tmp_path / "variant.json"
-    assert evaluate.main([*base, "--signal-noise-std", "0.1", "--out", str(variant)]) == 0
-    assert json.loads(variant.read_text())["env_overrides"] == {"signal_noise_std": [0.1]}
-    assert (run / "eval.json").read_text() == own
-    # A sweep's report and its plot both go to --out's name, nothing into the run.
     before = sorted(p.name for p in run.iterdir())
-    swept = tmp_path / "speed.json"
-    assert evaluate.main([*base, "--sweep", "speed", "--out", str(swept)]) == 0
-    assert json.loads(swept.read_text())["field"] == "source_speed_mps"
-    assert (tmp_path / "speed.png").stat().st_size > 1000
-    assert sorted(p.name for p in run.iterdir()) == before
+    # The flight of the multi-seed test above (its programs are in the compilation cache), reported elsewhere.
+    report = tmp_path / "report.json"
+    argv = ["--run", str(run), "--split", "test", "--episodes", "12", "--policies", "agent,oracle"]
+    assert evaluate.main([*argv, "--out", str(report)]) == 0
+    assert list(json.loads(report.read_text())["policies"]) == ["agent/seed0", "agent/seed1", "oracle"]
+    assert (run / "eval.json").read_text() == own
+    assert sorted(p.name for p in run.iterdir()) == before  # nothing written into the run
 
 
 @pytest.mark.parametrize(
