@@ -166,10 +166,9 @@ def learning_reward(cfg: TrainConfig, before: Mapping, after: Mapping) -> jax.Ar
     (``source_height_m``) and the goal is a 3-D radius, so a drone that
     climbs while it is unsure has climbed away from the catch; without this
     term the cost of that arrives only as a missed goal many steps later.
-    The clearance penalty is not a
-    shaping: it charges every step that ends closer than the margin, so it
-    changes what is best (keep a margin) where the shaping only speeds learning
-    up.  The task's reward, and every reported return, is not touched.
+    The clearance penalty is not a shaping: it charges every step that ends
+    closer than the margin, so it changes what is best (keep a margin) where
+    the shaping only speeds learning up.  The task's reward, and every reported return, is not touched.
     """
     scales = learning_scales(cfg)
     total = None
