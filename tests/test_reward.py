@@ -39,6 +39,18 @@ def test_learning_reward_hand_values():
     assert float(learning_reward(cfg, before, crash)) == pytest.approx(expected, rel=1e-5)
 
 
+#: Only shaping acts in these steps: the task reward is 0 and the distance 5 m before and after.
+_STILL = {"reward": jnp.float32(0.0), "distance_m": 5.0, "reward/collision": 0.0}
+
+
+def _shaped(cfg: TrainConfig, metric: str, before: float, after: float) -> float:
+    """The learning reward of a step that moves only ``metric`` from ``before`` to ``after``."""
+    from sourceseek_jax.reward import learning_reward
+
+    start = {"distance_m": jnp.float32(5.0), metric: jnp.float32(before)}
+    return float(learning_reward(cfg, start, {**_STILL, metric: jnp.float32(after)}))
+
+
 def test_clearance_shaping_hand_values():
     from sourceseek_jax.reward import learning_reward
 
@@ -52,9 +64,7 @@ def test_clearance_shaping_hand_values():
     )
 
     def step(c_before, c_after):
-        before = {"distance_m": jnp.float32(5.0), "clearance_m": jnp.float32(c_before)}
-        after = {"reward": jnp.float32(0.0), "distance_m": 5.0, "reward/collision": 0.0, "clearance_m": c_after}
-        return float(learning_reward(cfg, before, after))
+        return _shaped(cfg, "clearance_m", c_before, c_after)
 
     # Outside the margin on both ends: nothing.
     assert step(3.0, 2.0) == pytest.approx(0.0)
@@ -73,16 +83,11 @@ def test_clearance_shaping_hand_values():
         clearance_penalty=0.5,
         clearance_margin_m=1.0,
     )
-    before = {"distance_m": jnp.float32(5.0), "clearance_m": jnp.float32(3.0)}
-    after = {"reward": jnp.float32(0.0), "distance_m": 5.0, "reward/collision": 0.0, "clearance_m": 0.6}
-    assert float(learning_reward(penalised, before, after)) == pytest.approx(-0.2)
-    after["clearance_m"] = -1.0  # at most the whole margin
-    assert float(learning_reward(penalised, before, after)) == pytest.approx(-0.5)
+    assert _shaped(penalised, "clearance_m", 3.0, 0.6) == pytest.approx(-0.2)
+    assert _shaped(penalised, "clearance_m", 3.0, -1.0) == pytest.approx(-0.5)  # at most the whole margin
     # Both off (the seed preset), clearance is not even read.
     plain = TrainConfig(reward_scale=0.01, distance_shaping=0.0, clearance_shaping=0.0, clearance_penalty=0.0)
-    before = {"distance_m": jnp.float32(5.0)}
-    after = {"reward": jnp.float32(0.0), "distance_m": 5.0, "reward/collision": 0.0}
-    assert float(learning_reward(plain, before, after)) == 0.0
+    assert float(learning_reward(plain, {"distance_m": jnp.float32(5.0)}, _STILL)) == 0.0
 
 
 def test_altitude_shaping_hand_values():
@@ -98,9 +103,7 @@ def test_altitude_shaping_hand_values():
     )
 
     def step(z_before, z_after):
-        before = {"distance_m": jnp.float32(5.0), "altitude_m": jnp.float32(z_before)}
-        after = {"reward": jnp.float32(0.0), "distance_m": 5.0, "reward/collision": 0.0, "altitude_m": z_after}
-        return float(learning_reward(cfg, before, after))
+        return _shaped(cfg, "altitude_m", z_before, z_after)
 
     # A 0.4 m climb from 2 m: Phi goes -0.5 * 2 -> -0.5 * 2.4, F = 0.9 * -1.2 + 1.0.
     assert step(2.0, 2.4) == pytest.approx(-0.08)
@@ -120,22 +123,12 @@ def test_altitude_shaping_hand_values():
 @settings(max_examples=50, deadline=None)
 @given(st.lists(st.floats(0.3, 8.0), min_size=2, max_size=20))
 def test_altitude_shaping_sums_to_the_first_height_less_the_discounted_last(heights):
-    from sourceseek_jax.reward import learning_reward
-
     gamma, k = 0.95, 0.5
     cfg = TrainConfig(
         distance_shaping=0.0, gamma=gamma, clearance_shaping=0.0, clearance_penalty=0.0, altitude_shaping=k
     )
-    zero = {"reward": jnp.float32(0.0), "distance_m": 5.0, "reward/collision": 0.0}
-    discounted = sum(
-        gamma**t
-        * float(
-            learning_reward(
-                cfg, {"distance_m": 5.0, "altitude_m": jnp.float32(z0)}, {**zero, "altitude_m": jnp.float32(z1)}
-            )
-        )
-        for t, (z0, z1) in enumerate(zip(heights[:-1], heights[1:], strict=True))
-    )
+    steps = zip(heights[:-1], heights[1:], strict=True)
+    discounted = sum(gamma**t * _shaped(cfg, "altitude_m", z0, z1) for t, (z0, z1) in enumerate(steps))
     # Potential-based: the discounted sum telescopes to k (z_0 - gamma^T z_T), whatever the path.
     expected = k * (heights[0] - gamma ** (len(heights) - 1) * heights[-1])
     assert discounted == pytest.approx(expected, rel=1e-4, abs=1e-4)
