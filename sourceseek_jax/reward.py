@@ -82,19 +82,24 @@ def _clearance_short(cfg: TrainConfig, clearance_m):
     return jnp.clip(cfg.clearance_margin_m - clearance_m, 0.0, cfg.clearance_margin_m)
 
 
+def _potential_shaping(cfg: TrainConfig, before, after, phi) -> jax.Array:
+    """F = gamma Phi(s') - Phi(s), ``phi`` reading Phi from a state's metrics."""
+    return cfg.gamma * phi(after) - phi(before)
+
+
 def _distance_shaping(cfg: TrainConfig, before, after):
-    """F = gamma Phi(s') - Phi(s) with Phi = -d, the drone-source distance."""
-    return before["distance_m"] - cfg.gamma * after["distance_m"]
+    """Phi = -d, the drone-source distance."""
+    return _potential_shaping(cfg, before, after, lambda m: -m["distance_m"])
 
 
 def _clearance_shaping(cfg: TrainConfig, before, after):
-    """F = gamma Phi(s') - Phi(s) with Phi = -max(0, margin - clearance)."""
-    return cfg.gamma * -_clearance_short(cfg, after["clearance_m"]) + _clearance_short(cfg, before["clearance_m"])
+    """Phi = -max(0, margin - clearance)."""
+    return _potential_shaping(cfg, before, after, lambda m: -_clearance_short(cfg, m["clearance_m"]))
 
 
 def _altitude_shaping(cfg: TrainConfig, before, after):
-    """F = gamma Phi(s') - Phi(s) with Phi = -z, the drone's height above the ground."""
-    return before["altitude_m"] - cfg.gamma * after["altitude_m"]
+    """Phi = -z, the drone's height above the ground."""
+    return _potential_shaping(cfg, before, after, lambda m: -m["altitude_m"])
 
 
 def _clearance_penalty(cfg: TrainConfig, before, after):
