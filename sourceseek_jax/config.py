@@ -403,6 +403,14 @@ class TrainConfig:
         "(agents.baselines.belief_policy) instead of a uniform one; needs belief_particles > 0",
         within(0, 1),
     )
+    guide_bonus: float = param(
+        0.0,
+        "bonus on the Q-value of the onboard filter's heading (agents.baselines.belief_policy) when choosing an "
+        "action: acting, validating, evaluating and the TD target's bootstrap action, never in the learned "
+        "values; the agent leaves that heading only where it has learned one worth more; "
+        "needs belief_particles > 0",
+        at_least(0),
+    )
     reward_scale: float = param(0.01, "learning reward = reward_scale * task reward + shaping", above(0))
     distance_shaping: float = param(
         0.1,
@@ -466,6 +474,9 @@ class Config:
         if self.train.explore_guide > 0 and not self.env.belief_particles:
             guide = self.train.explore_guide
             raise ValueError(f"explore_guide must be 0 without the onboard filter (belief_particles=0), got {guide!r}")
+        if self.train.guide_bonus > 0 and not self.env.belief_particles:
+            bonus = self.train.guide_bonus
+            raise ValueError(f"guide_bonus must be 0 without the onboard filter (belief_particles=0), got {bonus!r}")
         if self.train.target_success > 0 and not self.train.eval_every_epochs:
             target = self.train.target_success
             raise ValueError(f"target_success must be 0 without validation (eval_every_epochs=0), got {target!r}")

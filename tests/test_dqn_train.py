@@ -103,3 +103,30 @@ def test_target_network_updates_every_period(small):
         same = np.array_equal(leaf(state.target_params), leaf(state.params))
         assert same == (i % 3 == 0), f"update {i}"
     assert not np.array_equal(leaf(state.params), leaf(params))
+
+
+def test_greedy_acting_follows_the_guide_bonus():
+    import dataclasses
+
+    from sourceseek_jax.actions import NAMES
+    from sourceseek_jax.agents.dqn.networks import make_network
+    from sourceseek_jax.config import Config, EnvConfig, TrainConfig
+
+    from .test_baselines import BELIEF_CASES, _belief_obs
+
+    env = EnvConfig(num_trees=0, belief_particles=16)
+    guided = make_network(Config(env=env, train=TrainConfig(guide_bonus=100.0)))
+    plain = dataclasses.replace(guided, guide_bonus=0.0)
+    obs = jnp.stack([_belief_obs(env, bearing, trunk) for bearing, trunk, _ in BELIEF_CASES])
+    params = guided.init(jax.random.key(0), obs)
+    key = jax.random.key(3)
+    # A bonus far above any Q-value gap: the greedy action is the belief follower's.
+    greedy = jax.jit(make_act(guided))(params, obs, key, 0.0)
+    assert [NAMES[int(a)] for a in greedy] == [action for *_, action in BELIEF_CASES]
+    np.testing.assert_array_equal(
+        jax.jit(make_act(plain))(params, obs, key, 0.0), jnp.argmax(plain.apply(params, obs), -1)
+    )
+    # Exploration is untouched: at eps 1 both draw the same uniform actions.
+    np.testing.assert_array_equal(
+        jax.jit(make_act(guided))(params, obs, key, 1.0), jax.jit(make_act(plain))(params, obs, key, 1.0)
+    )

@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import optax
 
 from sourceseek_jax import replay as replay_lib
+from sourceseek_jax.agents.dqn.networks import guide_bonus
 from sourceseek_jax.config import TrainConfig
 
 
@@ -18,6 +19,7 @@ def td_targets(
     next_q_target: jax.Array,
     next_q_online: jax.Array,
     double_dqn: bool,
+    next_bonus: jax.Array | None = None,
 ) -> jax.Array:
     """TD targets of a batch (seed eq. 1, with an n-step return).
 
@@ -27,15 +29,15 @@ def td_targets(
       next_q_target: (B, A) target-network Q-values of the bootstrap observation.
       next_q_online: (B, A) online-network Q-values of it (Double DQN picks with these).
       double_dqn: pick the action with the online network, value it with the target.
+      next_bonus: (B, A) added to the Q-values that pick the bootstrap action, not to its value
+        (``networks.preferences``' guide bonus); None adds nothing.
 
     Returns:
       (B,) targets.
     """
-    if double_dqn:
-        best = jnp.argmax(next_q_online, axis=-1)
-        bootstrap = jnp.take_along_axis(next_q_target, best[:, None], axis=-1)[:, 0]
-    else:
-        bootstrap = jnp.max(next_q_target, axis=-1)
+    bonus = 0.0 if next_bonus is None else next_bonus
+    best = jnp.argmax((next_q_online if double_dqn else next_q_target) + bonus, axis=-1)
+    bootstrap = jnp.take_along_axis(next_q_target, best[:, None], axis=-1)[:, 0]
     return reward + discount * bootstrap
 
 
@@ -51,8 +53,10 @@ def make_loss(cfg: TrainConfig, network) -> Callable:
         q_taken = jnp.take_along_axis(q, batch.action[:, None], axis=-1)[:, 0]
         next_target = network.apply(target_params, batch.next_obs)
         next_online = network.apply(params, batch.next_obs) if cfg.double_dqn else next_target
+        # The guide's bonus on each bootstrap observation, to pick its action as acting does.
+        next_bonus = guide_bonus(network, batch.next_obs) if network.guide_bonus else None
         target = jax.lax.stop_gradient(
-            td_targets(batch.reward, batch.discount, next_target, next_online, cfg.double_dqn)
+            td_targets(batch.reward, batch.discount, next_target, next_online, cfg.double_dqn, next_bonus)
         )
         err = q_taken - target
         if cfg.loss == "huber":

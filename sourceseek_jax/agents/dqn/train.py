@@ -26,7 +26,7 @@ from sourceseek_jax import sharding as sharding_lib
 from sourceseek_jax.actions import NUM_ACTIONS
 from sourceseek_jax.agents.baselines import belief_policy
 from sourceseek_jax.agents.dqn.losses import make_loss
-from sourceseek_jax.agents.dqn.networks import QNetwork, make_network
+from sourceseek_jax.agents.dqn.networks import QNetwork, make_network, preferences
 from sourceseek_jax.agents.policy import Policy
 from sourceseek_jax.config import Config, TrainConfig
 from sourceseek_jax.env import EnvState, SourceSeekEnv
@@ -91,8 +91,7 @@ def make_act(network: QNetwork, guide: Policy | None = None, guide_share: float 
     guided = guide is not None and guide_share > 0
 
     def act(params, obs, key, eps):
-        q = network.apply(params, obs)
-        greedy = jnp.argmax(q, axis=-1)
+        greedy = jnp.argmax(preferences(network, network.apply(params, obs), obs), axis=-1)
         k_explore, k_random = jax.random.split(key)
         explore = jax.random.uniform(k_explore, greedy.shape) < eps
         random_actions = jax.random.randint(k_random, greedy.shape, 0, NUM_ACTIONS)
