@@ -510,12 +510,13 @@ REALISTIC_TASK = {
 
 
 def default_config() -> Config:
-    """The ``default`` preset: the realistic task (``REALISTIC_TASK``), learned in 120 epochs, half of
+    """The ``default`` preset: the realistic task (``REALISTIC_TASK``), learned in 80 epochs, half of
     whose exploration follows the onboard filter's estimate (``explore_guide``), with each climb
-    charged at once (``altitude_shaping``)."""
+    charged at once (``altitude_shaping``); the agent keeps to the heading toward that estimate unless
+    it has learned one worth 0.1 more (``guide_bonus``)."""
     return Config(
         env=EnvConfig(**REALISTIC_TASK),
-        train=TrainConfig(epochs=120, explore_guide=0.5, altitude_shaping=0.5, eval_every_epochs=40),
+        train=TrainConfig(epochs=80, explore_guide=0.5, altitude_shaping=0.5, guide_bonus=0.1, eval_every_epochs=40),
     )
 
 

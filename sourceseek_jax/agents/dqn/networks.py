@@ -4,7 +4,10 @@ A convolutional branch reads the depth ring (circular padding along the
 azimuth); its features are concatenated with the flat terms of the
 observation (``observation.network_inputs``: the signal history and the
 drone's own state; the seed ``hstack``s the signal after its conv trunk), and
-dense layers 512 -> 64 -> 7 give the Q-values (the seed's fc4-fc6).
+dense layers 512 -> 64 -> 7 give the Q-values (the seed's fc4-fc6).  Every
+greedy choice (acting, the TD target's bootstrap action, the policy) maximises
+``preferences``: the Q-values plus an optional bonus on the ``belief``
+searcher's heading (``TrainConfig.guide_bonus``).
 """
 
 from __future__ import annotations
