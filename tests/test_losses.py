@@ -27,19 +27,12 @@ def test_td_targets_hand_values(variant):
     f = variant(td_targets, static_argnums=4) if variant is jax.jit else td_targets
     np.testing.assert_allclose(f(reward, discount, q_target, q_online, True), [1.9, 2.0], rtol=1e-6)
     np.testing.assert_allclose(f(reward, discount, q_target, q_online, False), [3.7, 2.0], rtol=1e-6)
-
-
-@JIT_VARIANTS
-def test_a_bonus_picks_the_bootstrap_action_and_is_not_part_of_its_value(variant):
-    reward = jnp.array([1.0, 2.0])
+    # A bonus picks the bootstrap action and is not part of its value (both rows bootstrap now).  Double
+    # DQN picks actions 0 and 1 (the online values); 1.5 on action 1 in the first row and on action 0 in
+    # the second flips both picks, and the target network still values them.
     discount = jnp.array([0.9, 0.5])
-    q_target = jnp.array([[1.0, 3.0], [5.0, 0.0]])
-    q_online = jnp.array([[2.0, 1.0], [0.0, 1.0]])
-    f = variant(td_targets, static_argnums=4) if variant is jax.jit else td_targets
-    # Double DQN picks action 0, then 1 (the online values); a bonus of 1.5 on action 1 in the first
-    # row and on action 0 in the second flips both picks; the target network still values them.
-    bonus = jnp.array([[0.0, 1.5], [1.5, 0.0]])
     np.testing.assert_allclose(f(reward, discount, q_target, q_online, True), [1.9, 2.0], rtol=1e-6)
+    bonus = jnp.array([[0.0, 1.5], [1.5, 0.0]])
     np.testing.assert_allclose(f(reward, discount, q_target, q_online, True, bonus), [3.7, 4.5], rtol=1e-6)
     # Without Double DQN the target network picks (actions 1, 0): the same bonus, on the actions it picks
     # anyway, changes nothing; one of 9 on the other actions, more than their deficits (2 and 5), flips both.

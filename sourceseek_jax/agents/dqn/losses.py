@@ -35,8 +35,10 @@ def td_targets(
     Returns:
       (B,) targets.
     """
-    bonus = 0.0 if next_bonus is None else next_bonus
-    best = jnp.argmax((next_q_online if double_dqn else next_q_target) + bonus, axis=-1)
+    picking = next_q_online if double_dqn else next_q_target
+    if next_bonus is not None:
+        picking = picking + next_bonus
+    best = jnp.argmax(picking, axis=-1)
     bootstrap = jnp.take_along_axis(next_q_target, best[:, None], axis=-1)[:, 0]
     return reward + discount * bootstrap
 
