@@ -106,18 +106,12 @@ def test_target_network_updates_every_period(small):
 
 
 def test_greedy_acting_follows_the_guide_bonus():
-    import dataclasses
-
     from sourceseek_jax.actions import NAMES
-    from sourceseek_jax.agents.dqn.networks import make_network
-    from sourceseek_jax.config import Config, EnvConfig, TrainConfig
 
-    from .test_baselines import BELIEF_CASES, _belief_obs
+    from .test_baselines import BELIEF_CASES
+    from .test_networks import guided_networks
 
-    env = EnvConfig(num_trees=0, belief_particles=16)
-    guided = make_network(Config(env=env, train=TrainConfig(guide_bonus=100.0)))
-    plain = dataclasses.replace(guided, guide_bonus=0.0)
-    obs = jnp.stack([_belief_obs(env, bearing, trunk) for bearing, trunk, _ in BELIEF_CASES])
+    guided, plain, obs = guided_networks(100.0)
     params = guided.init(jax.random.key(0), obs)
     key = jax.random.key(3)
     # A bonus far above any Q-value gap: the greedy action is the belief follower's.

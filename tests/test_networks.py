@@ -23,17 +23,26 @@ def test_network_shapes_and_dueling(small):
     chex.assert_shape(duel.apply(p2, jnp.ones((3, observation.size(cfg.env)))), (3, 7))
 
 
-def test_the_guide_bonus_picks_the_belief_followers_action_and_never_changes_q():
-    from sourceseek_jax.actions import NAMES
-    from sourceseek_jax.agents.dqn.networks import make_network, make_policy, preferences
+def guided_networks(bonus: float):
+    """(network with ``guide_bonus`` = ``bonus``, the same without, an observation per ``BELIEF_CASES`` row)."""
+    from sourceseek_jax.agents.dqn.networks import make_network
     from sourceseek_jax.config import Config, EnvConfig, TrainConfig
 
     from .test_baselines import BELIEF_CASES, _belief_obs
 
     env = EnvConfig(num_trees=0, belief_particles=16)
-    guided = make_network(Config(env=env, train=TrainConfig(guide_bonus=0.3)))
-    plain = dataclasses.replace(guided, guide_bonus=0.0)
+    guided = make_network(Config(env=env, train=TrainConfig(guide_bonus=bonus)))
     obs = jnp.stack([_belief_obs(env, bearing, trunk) for bearing, trunk, _ in BELIEF_CASES])
+    return guided, dataclasses.replace(guided, guide_bonus=0.0), obs
+
+
+def test_the_guide_bonus_picks_the_belief_followers_action_and_never_changes_q():
+    from sourceseek_jax.actions import NAMES
+    from sourceseek_jax.agents.dqn.networks import make_policy, preferences
+
+    from .test_baselines import BELIEF_CASES
+
+    guided, plain, obs = guided_networks(0.3)
     guide_actions = [NAMES.index(action) for *_, action in BELIEF_CASES]  # -y, -x, +x
     q = jnp.zeros((3, 7)).at[:, 2].set(0.2)  # "+z" leads each row by 0.2
     want = q.at[jnp.arange(3), jnp.array(guide_actions)].add(0.3)
