@@ -9,7 +9,8 @@ included), each within its own wall budget:
 
 * **ours**: ``train.py --preset default`` with a validation every
   ``--eval-every`` epochs (the preset's own schedule is too sparse to time a
-  threshold), and
+  threshold), with an empty compilation cache of its own (the time of a
+  first run: ``train.py`` otherwise reads back what an earlier run compiled), and
 * **SB3**: Stable-Baselines3's DQN (PyTorch, CPU) through ``SourceSeek-v0``'s
   512-world vector env: an MLP of our dense widths, batch 512, the replay
   size, discount, n-step return, epsilon schedule (in env steps), soft
@@ -74,8 +75,10 @@ def run_ours(args, workdir: str) -> dict:
         sys.executable, os.path.join(ROOT, "train.py"), "--preset", args.preset, "--runs-dir", workdir, "--run-name",
         "ours", "--no-progress", "--eval-every-epochs", str(args.eval_every), *shlex.split(args.ours_args),
     ]  # fmt: skip
+    # A cold compilation cache of its own: the time to solve of a first run, whatever earlier runs compiled.
+    cold = {**os.environ, "JAX_COMPILATION_CACHE_DIR": os.path.join(workdir, "xla-cache")}
     launch = time.time()
-    out, finished = _run(cmd, args.ours_budget_s)
+    out, finished = _run(cmd, args.ours_budget_s, env=cold)
     run_s = time.time() - launch
     from pathlib import Path
 
@@ -122,9 +125,9 @@ def run_sb3(args, workdir: str) -> dict:
             "env_steps": curve[-1]["env_steps"] if curve else 0}  # fmt: skip
 
 
-def _run(cmd: list[str], budget_s: float) -> tuple[str, bool]:
+def _run(cmd: list[str], budget_s: float, env: dict | None = None) -> tuple[str, bool]:
     """(stdout and stderr, whether it ended by itself within ``budget_s``); a failure is an error."""
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT, env=env)
     try:
         out, _ = proc.communicate(timeout=budget_s)
     except subprocess.TimeoutExpired:

@@ -2,7 +2,9 @@
 
 They do what ``python train.py``, ``python -m sourceseek_jax.evaluate`` and
 ``python -m sourceseek_jax.render`` do, from any directory once the package is installed.  This module imports
-nothing heavy: ``train`` sets up XLA's host devices before JAX is imported.
+nothing heavy: ``train`` sets up XLA's host devices before JAX is imported.  Each
+command turns on the persistent compilation cache (``hostdevices.configure_cache``),
+so a second run of the same program reads it back instead of compiling it again.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ def train(argv: list[str] | None = None) -> int:
     """``sourceseek-train``: the training command (``--help`` lists every field)."""
     argv = sys.argv[1:] if argv is None else list(argv)
     hostdevices.configure(hostdevices.devices_from_argv(argv))  # before JAX is imported
+    hostdevices.configure_cache()
     from sourceseek_jax.launch import main
 
     return main(argv)

@@ -218,10 +218,12 @@ def load_checked_run(args):
 
 
 def main(argv=None) -> int:
+    from sourceseek_jax import hostdevices
     from sourceseek_jax.checkpoint import CheckpointError
     from sourceseek_jax.cli import Parser
     from sourceseek_jax.errors import UsageError, report
 
+    hostdevices.configure_cache()  # before anything compiles
     names = policy_names()
     parser = Parser(prog="python -m sourceseek_jax.evaluate", description=__doc__.splitlines()[0])
     add_run_flags(parser, "held-out worlds: val (default) for tuning, test for the figures you report")

@@ -14,6 +14,10 @@ import os
 import sys
 
 _COUNT_FLAG = "--xla_force_host_platform_device_count"
+#: JAX's own variable for its persistent compilation cache; set, it wins over ``configure_cache``.
+CACHE_ENV = "JAX_COMPILATION_CACHE_DIR"
+#: The most the commands' cache may hold before JAX drops its least recently read programs.
+CACHE_MAX_BYTES = 4 * 1024**3
 
 
 def cpu_cores() -> int:
@@ -75,3 +79,34 @@ def compiler_options() -> dict:
         return {}
     flags = os.environ.get("XLA_FLAGS", "")
     return {k: v for k, v in CPU_COMPILER_OPTIONS.items() if f"--{k}" not in flags}
+
+
+def cache_dir() -> str:
+    """The commands' compilation cache: ``sourceseek_jax/xla`` in ``$XDG_CACHE_HOME`` (default ``~/.cache``)."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "sourceseek_jax", "xla")
+
+
+def configure_cache() -> str | None:
+    """Turns on JAX's persistent compilation cache in ``cache_dir()`` for ``train.py``, ``evaluate`` and ``render``.
+
+    A program compiled once (the training epoch, a validation, an
+    evaluation's rollout) is read back from disk by the next run that builds
+    the same program with the same XLA flags and options, instead of being
+    compiled again.  JAX keys each entry by the program, the flags, the
+    options and its own version, so a changed config or code compiles anew.
+    Does nothing when ``JAX_COMPILATION_CACHE_DIR`` is set: the user's choice
+    wins, and an empty value turns the cache off.  Call it before the first
+    compilation.  Returns the folder, or None when nothing was changed.
+    """
+    if CACHE_ENV in os.environ:
+        return None
+    path = cache_dir()
+    os.environ[CACHE_ENV] = path  # read by JAX at import, and inherited by the processes a launch starts
+    os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(CACHE_MAX_BYTES))
+    if "jax" in sys.modules:  # imported already: JAX read its environment then
+        import jax
+
+        jax.config.update("jax_compilation_cache_dir", path)
+        jax.config.update("jax_compilation_cache_max_size", int(os.environ["JAX_COMPILATION_CACHE_MAX_SIZE"]))
+    return path

@@ -83,11 +83,13 @@ def world_frames(env_config, world, traces: dict, gl: bool) -> list[np.ndarray]:
 
 
 def main(argv=None) -> int:
+    from sourceseek_jax import hostdevices
     from sourceseek_jax.checkpoint import CheckpointError
     from sourceseek_jax.cli import Parser
     from sourceseek_jax.errors import UsageError, report
     from sourceseek_jax.evaluate import add_run_flags, add_world_flags, chosen_policies, load_checked_run, policy_names
 
+    hostdevices.configure_cache()  # before anything compiles
     names = policy_names()
     parser = Parser(prog="python -m sourceseek_jax.render", description=__doc__.splitlines()[0])
     add_run_flags(parser, "held-out worlds of this split (default: val)")
