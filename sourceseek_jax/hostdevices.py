@@ -1,4 +1,4 @@
-"""One XLA host device per CPU core, chosen before JAX starts.
+"""One XLA host device per CPU core, chosen before JAX starts; the commands' compilation cache.
 
 XLA's CPU backend is one device by default.  Splitting the cores into one
 single-threaded device each and sharding the worlds over them
@@ -97,11 +97,16 @@ def configure_cache() -> str | None:
     options and its own version, so a changed config or code compiles anew.
     Does nothing when ``JAX_COMPILATION_CACHE_DIR`` is set: the user's choice
     wins, and an empty value turns the cache off.  Call it before the first
-    compilation.  Returns the folder, or None when nothing was changed.
+    compilation.  Returns the folder, or None when nothing was changed (also
+    when the folder cannot be made: the commands then compile as without it).
     """
     if CACHE_ENV in os.environ:
         return None
     path = cache_dir()
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError:
+        return None
     os.environ[CACHE_ENV] = path  # read by JAX at import, and inherited by the processes a launch starts
     os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(CACHE_MAX_BYTES))
     if "jax" in sys.modules:  # imported already: JAX read its environment then

@@ -58,3 +58,11 @@ def test_jax_own_variable_wins(monkeypatch, value):
     monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", value)
     assert hostdevices.configure_cache() is None
     assert os.environ["JAX_COMPILATION_CACHE_DIR"] == value
+
+
+def test_no_cache_where_its_folder_cannot_be_made(monkeypatch, tmp_path):
+    (tmp_path / "a_file").write_text("")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "a_file"))
+    monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR", raising=False)
+    assert hostdevices.configure_cache() is None
+    assert "JAX_COMPILATION_CACHE_DIR" not in os.environ
