@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from sourceseek_jax.actions import DIRECTIONS, HORIZONTAL
 from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.sensing import horizontal_range, signal_range, signal_strength
 
@@ -38,6 +39,9 @@ MOST_JITTER_M = 0.2
 #: hypothesis, or whose reading trunks dimmed) recovers within a few readings
 #: instead of never.  docs/tuning.md has the figures.
 RESEED_SHARE = 1 / 16
+#: How far ahead along each horizontal heading ``probe_gains`` asks what a reading would tell, m: ten
+#: control steps of flight (2 m did less on ``val`` worlds; docs/tuning.md).
+LOOKAHEAD_M = 4.0
 
 
 def sensor_log_likelihood(log_signal: jax.Array, predicted: jax.Array, noise_std, attenuation: float) -> jax.Array:
@@ -136,6 +140,30 @@ def spread(belief: Belief) -> jax.Array:
     """The posterior's std along x and y (2,), m."""
     weights = jnp.exp(belief.log_weights)
     return jnp.sqrt(weights @ (belief.particles - weights @ belief.particles) ** 2)
+
+
+def probe_gains(belief: Belief, pos: jax.Array, altitude: jax.Array, model: SensorModel) -> jax.Array:
+    """(4,) how well a reading ``LOOKAHEAD_M`` along each horizontal heading (``HORIZONTAL``'s order)
+    would tell the hypotheses apart, from 0 (the least of the four) to 1 (the most).
+
+    The measure is the weighted variance, over the particles, of the log
+    signal each predicts there: the part of the next readings' spread that
+    the belief does not yet explain.  With range alone a belief narrows along
+    the line to the drone first and stays wide across it, so flying straight
+    at its mean tells little about the bearing, and a heading across it tells
+    more.  All four equal (a ring around the drone, one hypothesis): all 0.
+    """
+    cfg = model.config
+    weights = jnp.exp(belief.log_weights)
+    ahead = pos + LOOKAHEAD_M * jnp.asarray(DIRECTIONS[HORIZONTAL, :2])  # (4, 2)
+    d2 = jnp.sum((belief.particles[None] - ahead[:, None]) ** 2, axis=-1) + (altitude - cfg.source_height_m) ** 2
+    predicted = jnp.log(signal_strength(jnp.sqrt(d2), cfg.signal_gain, cfg.signal_offset))  # (4, N)
+    centred = predicted - (predicted @ weights)[:, None]
+    variance = centred**2 @ weights
+    low, high = jnp.min(variance), jnp.max(variance)
+    # Below a (1e-3)^2 difference in log signal, far under any sensor's noise, the headings tell the same:
+    # scaling rounding errors up to [0, 1] would steer by them.
+    return jnp.where(high - low > 1e-6, (variance - low) / jnp.maximum(high - low, 1e-6), 0.0)
 
 
 def update(

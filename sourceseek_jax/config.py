@@ -285,8 +285,9 @@ class EnvConfig:
     )
     belief_steering: bool = param(
         False,
-        "the network also reads, with the filter's estimate, the free horizontal action that closes most of "
-        "the gap to it (the belief searcher's action, one-hot); needs belief_particles > 0",
+        "the network also reads, with the filter's estimate, how much a reading ahead on each horizontal "
+        "heading would tell (belief.probe_gains) and the free horizontal action that weighs that against "
+        "closing the gap (the belief searcher's action, one-hot); needs belief_particles > 0",
         relative(lambda v, c: not v or c.belief_particles > 0, lambda c: "false without belief_particles"),
     )
     history_length: int = param(4, "H: previous signals and actions in the observation", at_least(1))

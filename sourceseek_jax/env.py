@@ -135,11 +135,13 @@ class SourceSeekEnv:
         depth = cast_rays(
             pos, self.ray_directions, forest, self.config.depth_max_range_m, half_width, min_pool=mode == "minpool"
         )
-        summary = (
-            jnp.zeros(0)
-            if belief is None
-            else jnp.concatenate([belief_lib.mean(belief) - pos[:2], belief_lib.spread(belief)])
-        )
+        if belief is None:
+            summary = jnp.zeros(0)
+        else:
+            summary = [belief_lib.mean(belief) - pos[:2], belief_lib.spread(belief)]
+            if self.config.belief_steering:
+                summary.append(belief_lib.probe_gains(belief, pos[:2], pos[2], self.sensor_model))
+            summary = jnp.concatenate(summary)
         readings = observation.Readings(pos, velocity, signal, signal_history, action_history, depth, summary, arena)
         return observation.observe(self.config, readings)
 

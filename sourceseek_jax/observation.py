@@ -39,7 +39,8 @@ class Readings(NamedTuple):
     signal_history: jax.Array  # (H,) previous signals, newest first
     action_history: jax.Array  # (H,) int32 previous actions, newest first, -1 before the first
     depth_m: jax.Array  # (A E,) range to a trunk or the ground per ray or sector, m
-    belief: jax.Array  # (4,) the onboard filter's offset to the source estimate and its spread, m; (0,) when off
+    belief: jax.Array  # (4,) the onboard filter's offset to the source estimate and its spread, m, then
+    # with belief_steering its probe_gains (4,); (0,) when off
     arena_size_m: jax.Array  # () side of the search area, m
 
 
@@ -89,13 +90,14 @@ def _encode_position(parts: dict, cfg: EnvConfig) -> jax.Array:
 
 def _encode_belief(parts: dict, cfg: EnvConfig) -> jax.Array:
     # The bearing as a unit vector, and the range and spread on a log scale.
-    offset, std = parts["belief"][..., :2], parts["belief"][..., 2:]
+    offset, std = parts["belief"][..., :2], parts["belief"][..., 2:4]
     far = jnp.linalg.norm(offset, axis=-1, keepdims=True)
     out = [offset / jnp.maximum(far, 0.5), jnp.log1p(far) / 3, jnp.log1p(std) / 3]
     if cfg.belief_steering:
-        # Which free heading closes most of the gap: the belief searcher's action.
-        slot = steering.toward(offset, steering.free_headings(parts["depth"], cfg))
-        out.append(jax.nn.one_hot(slot, len(HORIZONTAL)))
+        # What a reading ahead on each heading would tell, and the belief searcher's action that weighs it.
+        gains = parts["belief"][..., 4:]
+        slot = steering.seeking(offset, gains, steering.free_headings(parts["depth"], cfg))
+        out += [gains, jax.nn.one_hot(slot, len(HORIZONTAL))]
     return jnp.concatenate(out, axis=-1)
 
 
@@ -159,12 +161,13 @@ TERMS: tuple[Term, ...] = (
     ),
     Term(
         "belief",
-        lambda cfg: 4 if cfg.belief_particles else 0,
+        lambda cfg: (8 if cfg.belief_steering else 4) if cfg.belief_particles else 0,
         lambda r, cfg: r.belief,
         "the onboard particle filter's offset from the drone to its estimate of the source, and its "
-        "std along x and y, m; with `belief_particles` > 0 (with `belief_steering` the network also reads "
-        "the free horizontal action that closes most of the offset)",
-        "4 or 0",
+        "std along x and y, m; with `belief_particles` > 0. With `belief_steering` also how much a reading "
+        "4 m ahead on each horizontal heading would tell its hypotheses apart (0 to 1), and the network "
+        "also reads the free horizontal action that weighs that against closing the offset",
+        "4, 8 or 0",
         encode=_encode_belief,
     ),
     Term(

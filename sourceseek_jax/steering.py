@@ -18,6 +18,9 @@ from sourceseek_jax.config import EnvConfig
 CLEARANCE_M = 1.5
 #: Half width of the corridor a heading needs beyond the drone's radius, m.
 CORRIDOR_MARGIN_M = 0.45
+#: Weight of the information a heading would gain (``belief.probe_gains``, 0 to 1) against the share of
+#: the gap to the estimate it closes (-1 to 1) in ``seeking``; tuned on ``val`` worlds (docs/tuning.md).
+INFO_WEIGHT = 1.0
 
 
 def clearance_ahead(depth: jax.Array, config: EnvConfig) -> jax.Array:
@@ -44,6 +47,22 @@ def clearance_ahead(depth: jax.Array, config: EnvConfig) -> jax.Array:
 def free_headings(depth: jax.Array, config: EnvConfig) -> jax.Array:
     """(..., 4) bool: the horizontal headings whose corridor is clear for at least ``CLEARANCE_M``."""
     return clearance_ahead(depth, config) >= CLEARANCE_M
+
+
+def seeking(offset: jax.Array, gains: jax.Array, free: jax.Array, info_weight: float = INFO_WEIGHT) -> jax.Array:
+    """(...) the slot (of ``HORIZONTAL``) of the free action that best trades closing ``offset`` (..., 2)
+    against telling the filter's hypotheses apart (``gains`` (..., 4), ``belief.probe_gains``).
+
+    Each free heading scores the cosine between it and the offset plus
+    ``info_weight`` times its gain; 0 weight is ``toward``.  Where the
+    estimate is sure the gains are alike and it flies at it; where the
+    belief is a long arc it also weighs flying across it, so the next
+    readings fix the bearing.
+    """
+    progress = offset @ jnp.asarray(DIRECTIONS)[HORIZONTAL][:, :2].T  # (..., 4)
+    cosine = progress / jnp.maximum(jnp.linalg.norm(offset, axis=-1, keepdims=True), 1e-6)
+    score = cosine + info_weight * gains
+    return jnp.argmax(jnp.where(free, score, score - 1e6), axis=-1)
 
 
 def toward(offset: jax.Array, free: jax.Array) -> jax.Array:

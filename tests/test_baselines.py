@@ -54,12 +54,15 @@ def test_gradient_keeps_a_rising_heading_and_probes_sideways_when_it_falls():
     assert headings[8] == (first + 3) % 4
 
 
-def _belief_obs(cfg, bearing, blocked_degrees=None):
-    """An observation with the filter's estimate along ``bearing``, open space, and maybe a trunk 1 m away."""
+def _belief_obs(cfg, bearing, blocked_degrees=None, gains=None):
+    """An observation with the filter's estimate along ``bearing``, open space, and maybe a trunk 1 m away
+    (and with ``belief_steering`` the headings' ``gains``, default none)."""
     lay = observation.layout(cfg)
     obs = np.zeros(observation.size(cfg), np.float32)
     obs[lay["depth"]] = 1.0  # every ray at its full range
     obs[lay["belief"].start : lay["belief"].start + 2] = bearing  # the offset to the estimate
+    if gains is not None:
+        obs[lay["belief"].start + 4 : lay["belief"].stop] = gains
     if blocked_degrees is not None:  # a trunk 1 m away on that bearing, on the middle ring
         a = round(blocked_degrees / 360 * cfg.depth_azimuths) % cfg.depth_azimuths
         ray = lay["depth"].start + a * cfg.depth_elevations + cfg.depth_elevations // 2
@@ -82,18 +85,32 @@ def test_the_belief_follower_flies_toward_the_estimate_and_around_a_trunk():
         belief_policy(CFG)  # no onboard filter to follow
 
 
-def test_with_belief_steering_the_network_reads_the_belief_followers_action():
+#: (bearing to the estimate, the gains of +x, +y, -x, -y, the action that weighs them): +y closes less
+#: of the gap than +x (cosine 0.10 against 0.99) but would tell the hypotheses apart (gain 1 against 0).
+SEEKING_CASE = ((1.0, 0.1), (0.0, 1.0, 0.0, 0.0), "+y")
+
+
+def test_with_belief_steering_the_network_reads_the_gains_and_the_belief_searchers_action():
     cfg = EnvConfig(num_trees=0, belief_particles=16, belief_steering=True)
     plain = EnvConfig(num_trees=0, belief_particles=16)
-    obs = jnp.stack([_belief_obs(cfg, bearing, trunk) for bearing, trunk, _ in BELIEF_CASES])
+    cases = [(bearing, trunk, (0.0,) * 4, action) for bearing, trunk, action in BELIEF_CASES]
+    cases.append((SEEKING_CASE[0], None, SEEKING_CASE[1], SEEKING_CASE[2]))
+    obs = jnp.stack([_belief_obs(cfg, bearing, trunk, gains) for bearing, trunk, gains, _ in cases])
+    obs_plain = jnp.stack([_belief_obs(plain, bearing, trunk) for bearing, trunk, _, _ in cases])
+    assert obs.shape[-1] == obs_plain.shape[-1] + 4  # the raw term also holds the four gains
     _, flat = observation.network_inputs(cfg, obs)
-    _, flat_plain = observation.network_inputs(plain, obs)
-    # The same inputs as without it, then a one-hot over HORIZONTAL (+x, +y, -x, -y) of the follower's action.
-    assert flat.shape[-1] == flat_plain.shape[-1] + len(HORIZONTAL)
-    np.testing.assert_array_equal(flat[:, :-4], flat_plain)
+    _, flat_plain = observation.network_inputs(plain, obs_plain)
+    # The same inputs as without it, then the gains, then a one-hot over HORIZONTAL (+x, +y, -x, -y).
+    assert flat.shape[-1] == flat_plain.shape[-1] + 2 * len(HORIZONTAL)
+    np.testing.assert_array_equal(flat[:, :-8], flat_plain)
+    np.testing.assert_array_equal(flat[:, -8:-4], [gains for _, _, gains, _ in cases])
     chosen = [NAMES[int(HORIZONTAL[i])] for i in np.argmax(flat[:, -4:], axis=-1)]
-    assert chosen == [action for _, _, action in BELIEF_CASES]
+    assert chosen == [action for *_, action in cases]  # no gain: straight at the estimate, as without it
     np.testing.assert_array_equal(np.sum(flat[:, -4:], axis=-1), 1.0)
+    # The belief searcher reads the same and flies the same action.
+    policy = belief_policy(cfg)
+    acted = [NAMES[int(policy.act((), o, jax.random.key(0))[0])] for o in obs]
+    assert acted == chosen
 
 
 @pytest.mark.float_sensitive

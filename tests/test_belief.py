@@ -69,6 +69,42 @@ def test_systematic_resampling_draws_each_particle_its_share_rounded_one_way(wei
     assert np.all(copies >= np.floor(count * probs - 1e-4)) and np.all(copies <= np.ceil(count * probs + 1e-4))
 
 
+def _belief_at(points, weights=None):
+    n = len(points)
+    w = np.full(n, 1.0 / n) if weights is None else np.asarray(weights) / np.sum(weights)
+    return belief_lib.Belief(
+        jnp.asarray(points, jnp.float32), jnp.log(jnp.asarray(w, jnp.float32)), jnp.ones((), jnp.int32),
+        jnp.zeros(n), jnp.zeros(n),
+    )  # fmt: skip
+
+
+def test_probe_gains_prefer_the_heading_across_a_mirror_pair():
+    """Range alone cannot tell (10, 5) from (10, -5) while the drone stays on the x axis: a reading 4 m
+    along +x or -x predicts the same for both, one along +y or -y splits them, equally by symmetry."""
+    model = belief_lib.SensorModel.of(EnvConfig(num_trees=0))
+    gains = belief_lib.probe_gains(_belief_at([[10.0, 5.0], [10.0, -5.0]]), jnp.zeros(2), 2.0, model)
+    np.testing.assert_allclose(gains, [0.0, 1.0, 0.0, 1.0], atol=1e-5)  # HORIZONTAL: +x, +y, -x, -y
+    # By hand: from (0, 4), 1 m above the source's height, they lie sqrt(102) and sqrt(182) m away, where
+    # their log signals differ by log(1.449 / 1.110) = 0.27; from (4, 0) or (-4, 0) they are equidistant.
+    # One hypothesis, or every one at one point: no heading tells more than another.
+    for points in ([[3.0, -7.0]], [[3.0, -7.0]] * 5):
+        np.testing.assert_array_equal(belief_lib.probe_gains(_belief_at(points), jnp.zeros(2), 2.0, model), 0.0)
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    points=st.lists(st.tuples(st.floats(-40, 40), st.floats(-40, 40)), min_size=1, max_size=12),
+    seed=st.integers(0, 2**16),
+)
+def test_probe_gains_run_from_0_to_1_over_the_headings(points, seed):
+    weights = np.random.default_rng(seed).uniform(0.1, 1.0, len(points))
+    model = belief_lib.SensorModel.of(EnvConfig(num_trees=0))
+    gains = np.asarray(belief_lib.probe_gains(_belief_at(points, weights), jnp.array([1.0, -2.0]), 2.0, model))
+    assert gains.shape == (4,) and np.all(np.isfinite(gains))
+    assert np.all(gains >= 0.0) and np.all(gains <= 1.0)
+    assert np.all(gains == 0.0) or (gains.min() == 0.0 and abs(gains.max() - 1.0) < 1e-6)  # one rounding
+
+
 @pytest.mark.parametrize("reseed", [True, False], ids=["reseeded", "not"])
 def test_a_filter_that_lost_the_person_finds_them_again_by_reseeding(reseed, monkeypatch):
     """Every hypothesis 30 m from the truth: only the share drawn afresh on each reading's ring brings it back."""

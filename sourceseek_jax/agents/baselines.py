@@ -281,9 +281,14 @@ class ParticleMemory:
 
 
 def particle_filter_policy(
-    config: EnvConfig, num_particles: int = 512, explore_steps: int = 3, task: EnvConfig | None = None
+    config: EnvConfig,
+    num_particles: int = 512,
+    explore_steps: int = 3,
+    task: EnvConfig | None = None,
+    info_weight: float = steering.INFO_WEIGHT,
 ) -> FunctionPolicy:
-    """A bootstrap particle filter over the source's horizontal position; flies to the posterior mean.
+    """A bootstrap particle filter over the source's horizontal position; flies to the posterior mean,
+    trading closing on it against readings that tell its hypotheses apart.
 
     Each step updates its belief with the reading (``belief.update``: the
     first reading seeds a ring of particles, later ones move them as the
@@ -293,8 +298,11 @@ def particle_filter_policy(
     comes from dead reckoning, as the ranging searcher's, or from the
     observation where it holds one.  It explores
     along one heading and then the perpendicular one for ``explore_steps``
-    steps each, and then flies the free horizontal action that closes most
-    of the gap to the posterior mean, with the oracle's avoidance.  The
+    steps each, and then flies the free horizontal action that best trades
+    closing the gap to the posterior mean against what a reading ahead on
+    that heading would tell (``steering.seeking`` with
+    ``belief.probe_gains``; ``info_weight`` 0 flies straight at the mean),
+    with the oracle's avoidance.  The
     particle count is fixed, so it compiles once.  Its sensor model is that
     of ``task`` (default: ``config``), the task it was built for, as the
     drone's onboard filter (``SourceSeekEnv``'s ``task``).
@@ -320,7 +328,8 @@ def particle_filter_policy(
 
         free = free_headings(obs, config)
         explore = _exploring(memory.heading, belief.count, explore_steps, free)
-        toward = steering.toward(belief_lib.mean(belief) - pos, free)
+        gains = belief_lib.probe_gains(belief, pos, altitude, model)
+        toward = steering.seeking(belief_lib.mean(belief) - pos, gains, free, info_weight)
         slot = jnp.where(belief.count > 2 * explore_steps, toward, explore)
         return horizontal[slot].astype(jnp.int32), new
 
@@ -328,11 +337,15 @@ def particle_filter_policy(
 
 
 def belief_policy(config: EnvConfig) -> FunctionPolicy:
-    """Flies the free horizontal action that closes most of the gap to the onboard filter's estimate.
+    """Flies the free horizontal action that closes most of the gap to the onboard filter's estimate;
+    with ``belief_steering``, the one that trades that against what a reading ahead would tell.
 
     Memoryless: it reads the ``belief`` term of the observation (the env
     keeps the filter, ``belief_particles`` > 0), so it sees exactly what the
-    agent sees, and avoids trunks as the oracle does.  It is the guide of
+    agent sees, and avoids trunks as the oracle does.  With
+    ``belief_steering`` the term holds the filter's ``probe_gains`` and it
+    steers as the ``particle_filter`` searcher does (``steering.seeking``),
+    with the onboard filter.  It is the guide of
     ``TrainConfig.explore_guide``: exploration that searches instead of
     wandering.
     """
@@ -342,9 +355,10 @@ def belief_policy(config: EnvConfig) -> FunctionPolicy:
     horizontal = jnp.asarray(HORIZONTAL)
 
     def act(obs, key):
-        bearing = obs[lay["belief"]][:2]  # the unit vector to the estimate (zero while it is here)
+        term = obs[lay["belief"]]  # the offset to the estimate, its spread, and maybe the gains
         free = free_headings(obs, config)
-        return horizontal[steering.toward(bearing, free)].astype(jnp.int32)
+        slot = steering.seeking(term[:2], term[4:], free) if config.belief_steering else steering.toward(term[:2], free)
+        return horizontal[slot].astype(jnp.int32)
 
     return memoryless(act)
 
