@@ -54,10 +54,10 @@ def seeking(offset: jax.Array, gains: jax.Array, free: jax.Array, info_weight: f
     against telling the filter's hypotheses apart (``gains`` (..., 4), ``belief.probe_gains``).
 
     Each free heading scores the cosine between it and the offset plus
-    ``info_weight`` times its gain; 0 weight is ``toward``.  Where the
-    estimate is sure the gains are alike and it flies at it; where the
-    belief is a long arc it also weighs flying across it, so the next
-    readings fix the bearing.
+    ``info_weight`` times its gain; 0 weight is ``toward``.  The gains are
+    scaled over the four headings, so they weigh as much near the estimate
+    as far from it: with weight 1 a heading across the offset (cosine 0)
+    with the most gain ties one straight at it with the least.
     """
     progress = offset @ jnp.asarray(DIRECTIONS)[HORIZONTAL][:, :2].T  # (..., 4)
     cosine = progress / jnp.maximum(jnp.linalg.norm(offset, axis=-1, keepdims=True), 1e-6)
