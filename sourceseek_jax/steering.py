@@ -49,6 +49,16 @@ def free_headings(depth: jax.Array, config: EnvConfig) -> jax.Array:
     return clearance_ahead(depth, config) >= CLEARANCE_M
 
 
+def _progress(offset: jax.Array) -> jax.Array:
+    """(..., 4) how much of ``offset`` (..., 2) one unit along each horizontal action's heading closes."""
+    return offset @ jnp.asarray(DIRECTIONS)[HORIZONTAL][:, :2].T
+
+
+def _best_free(score: jax.Array, free: jax.Array) -> jax.Array:
+    """(...) the slot with the best ``score`` (..., 4) among the ``free`` ones, or among all if none is."""
+    return jnp.argmax(jnp.where(free, score, score - 1e6), axis=-1)
+
+
 def seeking(offset: jax.Array, gains: jax.Array, free: jax.Array, info_weight: float = INFO_WEIGHT) -> jax.Array:
     """(...) the slot (of ``HORIZONTAL``) of the free action that best trades closing ``offset`` (..., 2)
     against telling the filter's hypotheses apart (``gains`` (..., 4), ``belief.probe_gains``).
@@ -59,14 +69,11 @@ def seeking(offset: jax.Array, gains: jax.Array, free: jax.Array, info_weight: f
     as far from it: with weight 1 a heading across the offset (cosine 0)
     with the most gain ties one straight at it with the least.
     """
-    progress = offset @ jnp.asarray(DIRECTIONS)[HORIZONTAL][:, :2].T  # (..., 4)
-    cosine = progress / jnp.maximum(jnp.linalg.norm(offset, axis=-1, keepdims=True), 1e-6)
-    score = cosine + info_weight * gains
-    return jnp.argmax(jnp.where(free, score, score - 1e6), axis=-1)
+    cosine = _progress(offset) / jnp.maximum(jnp.linalg.norm(offset, axis=-1, keepdims=True), 1e-6)
+    return _best_free(cosine + info_weight * gains, free)
 
 
 def toward(offset: jax.Array, free: jax.Array) -> jax.Array:
     """(...) the slot (of ``HORIZONTAL``) of the action that closes most of ``offset`` (..., 2), among
     the ``free`` (..., 4) ones if any."""
-    progress = offset @ jnp.asarray(DIRECTIONS)[HORIZONTAL][:, :2].T  # (..., 4)
-    return jnp.argmax(jnp.where(free, progress, progress - 1e6), axis=-1)
+    return _best_free(_progress(offset), free)
