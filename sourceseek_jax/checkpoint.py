@@ -37,6 +37,19 @@ class CheckpointError(RuntimeError):
     """A checkpoint that is missing or cannot be read."""
 
 
+class CheckpointLayoutError(CheckpointError):
+    """A checkpoint of a training state laid out otherwise: another config or version wrote it, so
+    every checkpoint of its run is, and ``restore`` does not fall back to an older one."""
+
+
+def _another_layout(where, detail: str = "") -> CheckpointLayoutError:
+    detail = f": {detail}" if detail else ""
+    return CheckpointLayoutError(
+        f"checkpoint {where} holds a training state of another layout{detail} "
+        "(another config or another version of sourceseek_jax wrote it)"
+    )
+
+
 def _is_key(x) -> bool:
     return hasattr(x, "dtype") and jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key)
 
@@ -74,6 +87,19 @@ def _rebuild(stored: dict, template):
         else:
             rebuilt.append(jax.numpy.zeros(t.shape, t.dtype))
     return jax.tree.unflatten(treedef, rebuilt)
+
+
+def _check_shapes(stored: dict, template, where) -> None:
+    """Raises ``CheckpointLayoutError`` naming the first leaf whose stored shape is not ``template``'s.
+
+    Orbax restores a leaf at the shape it was saved with, so without this a
+    network whose input grew would fail later, deep inside its first call.
+    """
+    for i, (path, leaf) in enumerate(jax.tree_util.tree_flatten_with_path(template)[0]):
+        name = f"{i:05d}"
+        if name in stored and not _is_key(leaf) and tuple(stored[name].shape) != tuple(leaf.shape):
+            shapes = f"{tuple(stored[name].shape)} where this config needs {tuple(leaf.shape)}"
+            raise _another_layout(where, f"{jax.tree_util.keystr(path)} is {shapes}")
 
 
 #: The run's own folders of checkpoints: the newest few, and the one of the best validation.
@@ -126,10 +152,7 @@ class Checkpointer:
         except Exception as err:  # orbax raises many kinds; the path is what the user needs
             where = self.directory / str(epoch)
             if "Structure mismatch" in str(err):  # orbax lists every stored leaf after it
-                raise CheckpointError(
-                    f"checkpoint {where} holds a training state of another layout "
-                    "(another config or another version of sourceseek_jax wrote it)"
-                ) from None
+                raise _another_layout(where) from None
             text = str(err).splitlines()[0] if str(err) else type(err).__name__
             raise CheckpointError(f"checkpoint {where} cannot be read: {text[:200]}") from None
         if meta.get("sha256") != digest(stored):
@@ -143,22 +166,27 @@ class Checkpointer:
         be read or fails its digest is skipped with a warning on stderr.
 
         Raises:
-          CheckpointError: naming the directory, when there is nothing to read.
+          CheckpointError: naming the directory, when there is nothing to read;
+            ``CheckpointLayoutError`` at once when a checkpoint holds another layout.
         """
         candidates = [epoch] if epoch is not None else self.epochs()[::-1]
         if not candidates:
             raise CheckpointError(f"no checkpoint in {self.directory}")
         abstract = jax.eval_shape(lambda: _storable_leaves(init_fn(key)))
+        template = jax.eval_shape(init_fn, key)
         errors = []
         for step in candidates:
             try:
                 stored = self._read(step, abstract)
+                _check_shapes(stored, template, self.directory / str(step))
+            except CheckpointLayoutError:
+                raise
             except CheckpointError as err:
                 errors.append(str(err))
                 if epoch is None:
                     print(f"warning: {err}; trying an older checkpoint", file=sys.stderr)
                 continue
-            return step, _rebuild(stored, jax.eval_shape(init_fn, key))
+            return step, _rebuild(stored, template)
         raise CheckpointError(errors[0] if len(errors) == 1 else f"no intact checkpoint in {self.directory}")
 
     def close(self) -> None:

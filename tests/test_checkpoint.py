@@ -1,12 +1,14 @@
-"""checkpoint: a damaged newest checkpoint falls back to the previous intact one."""
+"""checkpoint: a damaged newest checkpoint falls back to the previous intact one; another layout does not."""
 
 import shutil
 
+import jax
+import jax.numpy as jnp
 import pytest
 
 from sourceseek_jax import runs
 from sourceseek_jax.agents.dqn.train import make_train
-from sourceseek_jax.checkpoint import Checkpointer, trees_equal
+from sourceseek_jax.checkpoint import Checkpointer, CheckpointLayoutError, trees_equal
 
 
 # Corrupt checkpoints and the disk -----------------------------------------------------
@@ -36,3 +38,19 @@ def test_corrupt_newest_checkpoint_falls_back_to_the_previous_one(tiny_run, tmp_
     assert epoch == 2 and trees_equal(carry, good)
     assert "warning" in capsys.readouterr().err
     ckpt.close()
+
+
+def test_a_leaf_of_another_shape_is_another_layout_named_at_once(tmp_path, capsys):
+    # A network whose input grew: the same leaves, one of them wider.  Every checkpoint of such a run
+    # has the old shape, so the restore names the leaf instead of falling back through them.
+    ckpt = Checkpointer(tmp_path / "r", keep=2)
+    for epoch in (1, 2):
+        ckpt.save(epoch, {"bias": jnp.zeros(2), "kernel": jnp.ones((117, 4))})
+    capsys.readouterr()
+    with pytest.raises(CheckpointLayoutError) as err:
+        ckpt.restore(lambda key: {"bias": jnp.zeros(2), "kernel": jnp.ones((121, 4))}, jax.random.key(0))
+    ckpt.close()
+    message = str(err.value)
+    assert "another layout: ['kernel'] is (117, 4) where this config needs (121, 4)" in message, message
+    assert f"{tmp_path / 'r' / 'checkpoints' / '2'}" in message and "\n" not in message
+    assert "trying an older checkpoint" not in capsys.readouterr().err
