@@ -54,6 +54,11 @@ def _is_key(x) -> bool:
     return hasattr(x, "dtype") and jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key)
 
 
+def _leaf_name(i: int) -> str:
+    """The name the ``i``-th leaf of a training state is stored under."""
+    return f"{i:05d}"
+
+
 def _storable_leaves(tree) -> dict:
     """Leaf index -> array, keys as raw key data; empty arrays (which orbax refuses) left out."""
     out = {}
@@ -61,7 +66,7 @@ def _storable_leaves(tree) -> dict:
         if _is_key(leaf):
             leaf = jax.random.key_data(leaf)
         if leaf.size:
-            out[f"{i:05d}"] = leaf
+            out[_leaf_name(i)] = leaf
     return out
 
 
@@ -79,7 +84,7 @@ def _rebuild(stored: dict, template):
     leaves, treedef = jax.tree.flatten(template)
     rebuilt = []
     for i, t in enumerate(leaves):
-        name = f"{i:05d}"
+        name = _leaf_name(i)
         if _is_key(t):
             rebuilt.append(jax.random.wrap_key_data(stored[name]))  # keys use the default impl
         elif name in stored:
@@ -96,7 +101,7 @@ def _check_shapes(stored: dict, template, where) -> None:
     network whose input grew would fail later, deep inside its first call.
     """
     for i, (path, leaf) in enumerate(jax.tree_util.tree_flatten_with_path(template)[0]):
-        name = f"{i:05d}"
+        name = _leaf_name(i)
         if name in stored and not _is_key(leaf) and tuple(stored[name].shape) != tuple(leaf.shape):
             shapes = f"{tuple(stored[name].shape)} where this config needs {tuple(leaf.shape)}"
             raise _another_layout(where, f"{jax.tree_util.keystr(path)} is {shapes}")
