@@ -27,8 +27,13 @@ from sourceseek_jax.sensing import horizontal_range, signal_range, signal_streng
 #: collapsing onto a single particle.
 NOISE_FLOOR = 0.03
 #: With attenuation < 1: the share of readings the filter assumes trunks dimmed,
-#: and the most trunks it assumes on one line of sight.
-OCCLUDED_SHARE = 0.3
+#: and the most trunks it assumes on one line of sight.  The share is more than
+#: a line of sight in the task's forest crosses a trunk (about 0.3 at 50 m)
+#: because a trunk dims a run of readings, not one: readings the filter takes as
+#: independent are not, and a heavier tail keeps a run from outvoting the rest.
+#: A share that follows the distance (Poisson) did worse, and so did 0.3
+#: (docs/tuning.md).
+OCCLUDED_SHARE = 0.5
 MOST_OCCLUDERS = 3
 #: Most std of the jitter after resampling, m: below the particles' spacing on the
 #: first reading's ring (2 pi 30 m / 512), so a wide belief does not diffuse.
@@ -50,7 +55,7 @@ def sensor_log_likelihood(log_signal: jax.Array, predicted: jax.Array, noise_std
     The reading is the clean signal times ``attenuation ** k`` (k trunks on
     the line of sight) times ``1 + noise`` (std ``noise_std``), so its log is
     ``predicted + k log(attenuation) + noise``.  The filter does not know k:
-    with ``attenuation`` < 1 a reading is, with probability 0.3, dimmed by a
+    with ``attenuation`` < 1 a reading is, with probability ``OCCLUDED_SHARE``, dimmed by a
     uniform amount in ``[0, 3 |log(attenuation)|]``; otherwise only noisy.
 
     Args:

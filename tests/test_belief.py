@@ -30,11 +30,11 @@ def test_sensor_likelihood_hand_values():
     for residual in (0.0, 0.1, -0.25):
         got = float(sensor_log_likelihood(jnp.log(2.0) + residual, jnp.log(2.0), 0.1, 1.0))
         assert got == pytest.approx(_normal_log_pdf(residual, 0.1), abs=1e-4)
-    # Attenuation 0.6: with probability 0.3 trunks dimmed it by u ~ U[0, 3 |log 0.6|].
+    # Attenuation 0.6: with probability 0.5 trunks dimmed it by u ~ U[0, 3 |log 0.6|].
     span = 3 * -math.log(0.6)
     for residual in (-0.3, 0.3):
         dimmed = (_normal_cdf((residual + span) / 0.1) - _normal_cdf(residual / 0.1)) / span
-        want = math.log(0.7 * math.exp(_normal_log_pdf(residual, 0.1)) + 0.3 * dimmed)
+        want = math.log(0.5 * math.exp(_normal_log_pdf(residual, 0.1)) + 0.5 * dimmed)
         assert float(sensor_log_likelihood(jnp.float32(residual), jnp.float32(0.0), 0.1, 0.6)) == pytest.approx(
             want, abs=1e-4
         )
