@@ -27,10 +27,11 @@ from sourceseek_jax.sensing import horizontal_range, signal_range, signal_streng
 #: collapsing onto a single particle.
 NOISE_FLOOR = 0.03
 #: With attenuation < 1: the share of readings the filter assumes trunks dimmed,
-#: and the most trunks it assumes on one line of sight.  The share is more than
-#: a line of sight in the task's forest crosses a trunk (about 0.3 at 50 m)
-#: because a trunk dims a run of readings, not one: readings the filter takes as
-#: independent are not, and a heavier tail keeps a run from outvoting the rest.
+#: and the most trunks it assumes on one line of sight.  The share is above the
+#: chance that a line of sight in the task's forest crosses a trunk (about 0.3 at
+#: 50 m) because a trunk dims a run of readings, not one: readings the filter
+#: takes as independent are not, and a heavier tail keeps a run from outvoting
+#: the rest.
 #: A share that follows the distance (Poisson) did worse, and so did 0.3
 #: (docs/tuning.md).
 OCCLUDED_SHARE = 0.5
