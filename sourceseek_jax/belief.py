@@ -56,8 +56,9 @@ def sensor_log_likelihood(log_signal: jax.Array, predicted: jax.Array, noise_std
     The reading is the clean signal times ``attenuation ** k`` (k trunks on
     the line of sight) times ``1 + noise`` (std ``noise_std``), so its log is
     ``predicted + k log(attenuation) + noise``.  The filter does not know k:
-    with ``attenuation`` < 1 a reading is, with probability ``OCCLUDED_SHARE``, dimmed by a
-    uniform amount in ``[0, 3 |log(attenuation)|]``; otherwise only noisy.
+    with ``attenuation`` < 1 a reading is, with probability ``OCCLUDED_SHARE``,
+    dimmed by a uniform amount in ``[0, 3 |log(attenuation)|]``; otherwise
+    only noisy.
 
     Args:
       log_signal: () the log of the reading.
