@@ -315,6 +315,25 @@ class EnvConfig:
         """Physics steps per control step."""
         return int(round(self.control_period_s / self.physics_dt_s))
 
+    def horizon_path_m(self, start_distance_m):
+        """The flight an episode allows from a start ``start_distance_m`` from the source, m: k d0 plus
+        the search time's flight (a float or an array; the episode's N is this over one step's length)."""
+        return self.horizon_factor * start_distance_m + self.scaling_factor_mps * self.search_time_s
+
+    @property
+    def step_length_m(self) -> float:
+        """How far one control step at the set-point speed flies, m."""
+        return self.scaling_factor_mps * self.control_period_s
+
+    @property
+    def longest_horizon_steps(self) -> int:
+        """N of the farthest start from the source the task allows (opposite corners of the spawn area of
+        the largest arena, with the start's and the source's heights): a ``max_episode_steps`` below it
+        cuts the horizon of far starts short of k d0."""
+        side = 2 * spawn_bound(self.largest_arena_m)
+        farthest = math.hypot(side, side, self.start_altitude_m - self.source_height_m)
+        return math.ceil(self.horizon_path_m(farthest) / self.step_length_m)
+
     @property
     def smallest_arena_m(self) -> float:
         return self.arena_size_m[0]
@@ -494,7 +513,7 @@ class Config:
 
 #: The realistic task of the ``default`` preset: every world draws its sensing from
 #: these ranges (noise fresh each step), 120 trunks per 100 m x 100 m; the episode
-#: allows 20 s of search besides the flight; the drone knows where it is in the
+#: allows 20 s of search besides three times the flight, in every arena; the drone knows where it is in the
 #: search area and keeps a particle filter, whose estimate and the free heading
 #: toward it the network reads.
 REALISTIC_TASK = {
@@ -504,6 +523,9 @@ REALISTIC_TASK = {
     "arena_size_m": (30.0, 100.0),
     "num_trees": 120,
     "search_time_s": 20.0,
+    # The longest horizon of these ranges is 1119 steps (a start 136 m from the source in a 100 m
+    # arena, ``EnvConfig.longest_horizon_steps``): the cap keeps to k d0 in every world.
+    "max_episode_steps": 1120,
     "observe_position": True,
     "belief_particles": 256,
     "belief_steering": True,

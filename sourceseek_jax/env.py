@@ -171,10 +171,7 @@ class SourceSeekEnv:
         source = jnp.concatenate([source_xy, jnp.array([cfg.source_height_m])])
         sensed = heat_signal(start, source, forest, cfg, conditions, k_signal)
         belief = self._believe(None, jax.random.fold_in(key, 2), start, sensed["signal"], arena)
-        step_length = cfg.scaling_factor_mps * cfg.control_period_s
-        # The path allowed, k d0 plus the search time's flight, in steps.
-        path_m = cfg.horizon_factor * sensed["distance_m"] + cfg.scaling_factor_mps * cfg.search_time_s
-        horizon = jnp.ceil(path_m / step_length)
+        horizon = jnp.ceil(cfg.horizon_path_m(sensed["distance_m"]) / cfg.step_length_m)
         history = jnp.full((cfg.history_length,), sensed["signal"])
         no_actions = jnp.full((cfg.history_length,), -1, jnp.int32)
         obs = self._observe(start, jnp.zeros(3), sensed["signal"], history, no_actions, forest, belief, arena)

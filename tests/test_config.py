@@ -2,7 +2,7 @@
 
 import pytest
 
-from sourceseek_jax.config import EnvConfig, seed_config
+from sourceseek_jax.config import EnvConfig, default_config, seed_config
 
 
 @pytest.mark.parametrize(
@@ -49,6 +49,20 @@ def test_a_time_step_so_small_that_the_period_overflows_is_refused():
     # Found by the hypothesis test of the CLI: 0.2 / 5e-324 is inf, and round(inf) raised OverflowError.
     with pytest.raises(ValueError, match="control_period_s"):
         EnvConfig(physics_dt_s=5e-324)
+
+
+def test_the_longest_horizon_by_hand_and_the_default_cap_keeps_it():
+    # 40 m arena, no search time: spawn corners 36 m apart each way, 1 m of height between start and
+    # source: d0 = sqrt(36^2 + 36^2 + 1) = 50.922 m; N = ceil(3 * 50.922 / 0.4) = ceil(381.9) = 382.
+    assert EnvConfig().longest_horizon_steps == 382
+    # The default task: 100 m arena (96 m each way), 20 s of search at 2 m/s:
+    # N = ceil((3 * 135.768 + 40) / 0.4) = ceil(1118.3) = 1119, under the preset's cap, so no world's
+    # horizon is cut short of three times its straight flight.
+    env = default_config().env
+    assert env.longest_horizon_steps == 1119
+    assert env.max_episode_steps >= env.longest_horizon_steps
+    # The report's setup keeps its cap (500), which its 40 m arena never reaches.
+    assert seed_config().env.max_episode_steps == 500 > seed_config().env.longest_horizon_steps
 
 
 def test_seed_preset_matches_the_report():
