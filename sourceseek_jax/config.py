@@ -513,9 +513,9 @@ class Config:
 
 #: The realistic task of the ``default`` preset: every world draws its sensing from
 #: these ranges (noise fresh each step), 120 trunks per 100 m x 100 m; the episode
-#: allows 20 s of search besides three times the flight, in every arena; the drone knows where it is in the
-#: search area and keeps a particle filter, whose estimate and the free heading
-#: toward it the network reads.
+#: allows 20 s of search besides three times the flight, in every arena; the drone
+#: knows where it is in the search area and keeps a particle filter, whose estimate
+#: and the free heading toward it the network reads.
 REALISTIC_TASK = {
     "signal_noise_std": (0.0, 0.15),
     "los_attenuation": (0.6, 1.0),
