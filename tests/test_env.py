@@ -71,9 +71,9 @@ def test_no_world_of_the_arena_range_outlasts_the_longest_horizon():
     # cap of 500 that the 40 m arena's presets keep (it would cut that world short).
     cfg = EnvConfig(num_trees=0, arena_size_m=(30.0, 100.0), search_time_s=20.0, max_episode_steps=5000)
     states = jax.jit(jax.vmap(SourceSeekEnv(cfg).reset))(jax.random.split(jax.random.key(5), 256))
-    longest = cfg.longest_horizon_steps
-    assert int(states.max_steps.max()) <= longest
-    assert int(states.max_steps.max()) > 500
+    farthest = int(states.max_steps.max())
+    assert farthest <= cfg.longest_horizon_steps
+    assert farthest > 500
 
 
 def test_truncation_after_n_steps():
