@@ -3,7 +3,7 @@
 Reproduce: ``pip install -e '.[bench]' && python benchmarks/peer_sb3.py``.
 
 What a user would pick instead of this trainer: SB3's DQN (PyTorch, CPU) on
-``SourceSeek-v0`` through the gymnasium adapter.  Measured here, env steps/s
+``SourceSeekIdeal-v0`` through the gymnasium adapter and ``sourceseek_jax.sb3``.  Measured here, env steps/s
 of ``model.learn`` after a warm-up:
 
 * SB3 with its defaults (one world, ``MlpPolicy``, batch 32, a gradient step
@@ -12,7 +12,7 @@ of ``model.learn`` after a warm-up:
   step per 512 env steps, learning after 20 x 512 steps, an MLP of our dense
   widths (512, 64),
 
-against our whole training loop (the ``ideal`` preset: SourceSeek-v0's task; 512 worlds, sharded
+against our whole training loop (the ``ideal`` preset: SourceSeekIdeal-v0's task; 512 worlds, sharded
 over one host device per core), measured in a fresh process in the same run.
 These are secondary figures: SB3 steps our own jitted env, so at the matched
 ratio it runs near the env's speed.  What separates the two learners is how
@@ -27,66 +27,8 @@ import os
 import sys
 import time
 
-import numpy as np
-
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
-
-
-def sb3_vec_env(num_envs: int, reward_scale: float = 1.0, **config_overrides):
-    """Our gymnasium vector env as an SB3 ``VecEnv`` (SB3 does not take gymnasium's).
-
-    Rewards are the task's times ``reward_scale``; ``config_overrides`` are ``EnvConfig`` fields.
-    """
-    from stable_baselines3.common.vec_env import VecEnv
-
-    from sourceseek_jax.gym_env import SourceSeekVectorEnv
-
-    class JaxWorlds(VecEnv):
-        def __init__(self):
-            self.worlds = SourceSeekVectorEnv(num_envs=num_envs, **config_overrides)
-            super().__init__(num_envs, self.worlds.single_observation_space, self.worlds.single_action_space)
-            self._actions = None
-            self._seed = 0
-
-        def reset(self):
-            obs, _ = self.worlds.reset(seed=self._seed)
-            return obs
-
-        def step_async(self, actions):
-            self._actions = actions
-
-        def step_wait(self):
-            obs, reward, terminated, truncated, info = self.worlds.step(self._actions)
-            done = terminated | truncated
-            infos = [{} for _ in range(num_envs)]
-            for i in np.flatnonzero(done):
-                infos[i] = {
-                    "terminal_observation": info["final_obs"][i],
-                    "TimeLimit.truncated": bool(truncated[i] and not terminated[i]),
-                }
-            return obs, reward * np.float32(reward_scale), done, infos
-
-        def seed(self, seed=None):
-            self._seed = 0 if seed is None else seed
-            return [self._seed] * num_envs
-
-        def close(self):
-            pass
-
-        def get_attr(self, attr_name, indices=None):
-            return [getattr(self.worlds, attr_name)] * num_envs
-
-        def set_attr(self, attr_name, value, indices=None):
-            setattr(self.worlds, attr_name, value)
-
-        def env_method(self, method_name, *args, indices=None, **kwargs):
-            return [None] * num_envs
-
-        def env_is_wrapped(self, wrapper_class, indices=None):
-            return [False] * num_envs
-
-    return JaxWorlds()
 
 
 def time_learn(model, warmup: int, steps: int) -> float:
@@ -108,20 +50,21 @@ def main(argv=None):
     from _common import command_line, machine_line, run_with_devices
     from stable_baselines3 import DQN
 
-    import sourceseek_jax.gym_env  # noqa: F401  (registers SourceSeek-v0)
+    import sourceseek_jax.gym_env  # noqa: F401  (registers SourceSeekIdeal-v0)
     from sourceseek_jax.hostdevices import cpu_cores
+    from sourceseek_jax.sb3 import make_vec_env
 
     cores = cpu_cores()
     torch.set_num_threads(cores)
     num_envs, batch = 512, 512
 
-    defaults = DQN("MlpPolicy", gymnasium.make("SourceSeek-v0"), seed=0, device="cpu")
+    defaults = DQN("MlpPolicy", gymnasium.make("SourceSeekIdeal-v0"), seed=0, device="cpu")
     sb3_default = time_learn(defaults, warmup=500, steps=args.default_steps)
     del defaults
 
     matched = DQN(
         "MlpPolicy",
-        sb3_vec_env(num_envs),
+        make_vec_env(num_envs, preset="ideal"),
         buffer_size=524288,
         learning_starts=20 * num_envs,
         batch_size=batch,

@@ -11,7 +11,7 @@ included), each within its own wall budget:
   ``--eval-every`` epochs (the preset's own schedule is too sparse to time a
   threshold), with an empty compilation cache of its own (the time of a
   first run: ``train.py`` otherwise reads back what an earlier run compiled), and
-* **SB3**: Stable-Baselines3's DQN (PyTorch, CPU) through ``SourceSeek-v0``'s
+* **SB3**: Stable-Baselines3's DQN (PyTorch, CPU) through ``sourceseek_jax.sb3``'s
   512-world vector env: an MLP of our dense widths, batch 512, the replay
   size, discount, n-step return, epsilon schedule (in env steps), soft
   target factor, gradient clip and Huber loss of our learner, and the
@@ -144,7 +144,6 @@ def sb3_worker(args) -> None:
     import jax
     import jax.numpy as jnp
     import torch
-    from peer_sb3 import sb3_vec_env
     from stable_baselines3 import DQN
     from stable_baselines3.common.callbacks import BaseCallback
 
@@ -153,6 +152,7 @@ def sb3_worker(args) -> None:
     from sourceseek_jax.env import SourceSeekEnv
     from sourceseek_jax.heldout import eval_keys, rollout
     from sourceseek_jax.hostdevices import cpu_cores
+    from sourceseek_jax.sb3 import make_vec_env
 
     torch.set_num_threads(cpu_cores())
     config = PRESETS[args.preset]()
@@ -177,7 +177,7 @@ def sb3_worker(args) -> None:
     total = 10**9  # SB3 trains until this process is killed at its budget
     model = DQN(
         "MlpPolicy",
-        sb3_vec_env(num_envs, reward_scale=args.sb3_reward_scale, **overrides),
+        make_vec_env(num_envs, reward_scale=args.sb3_reward_scale, **overrides),
         learning_rate=args.sb3_lr,
         buffer_size=cfg.replay_capacity,
         learning_starts=cfg.learning_starts * num_envs,

@@ -1,17 +1,20 @@
 """Gymnasium adapter: ``SourceSeek-v0``, one world or a vector of N, on the jitted worlds.
 
-Importing this module registers the id (it needs the optional ``gym`` extra,
-``pip install -e '.[gym]'``)::
+Importing this module registers two ids (it needs the optional ``gym`` extra,
+``pip install -e '.[gym]'``): ``SourceSeek-v0``, the task ``train.py`` trains
+(the ``default`` preset's worlds), and ``SourceSeekIdeal-v0``, the ideal task
+(the ``ideal`` preset's: the ideal sensor, a person standing still, 40 trunks
+in 40 m)::
 
     import gymnasium
-    import sourceseek_jax.gym_env  # noqa: F401  (registers SourceSeek-v0)
+    import sourceseek_jax.gym_env  # noqa: F401  (registers SourceSeek-v0 and SourceSeekIdeal-v0)
 
-    env = gymnasium.make("SourceSeek-v0", num_trees=20)         # one world
+    env = gymnasium.make("SourceSeek-v0")                        # one world of the default task
     envs = gymnasium.make_vec("SourceSeek-v0", num_envs=512,     # 512 worlds, one jitted step
                               vectorization_mode="vector_entry_point")
 
 or, without the import, ``gymnasium.make("sourceseek_jax.gym_env:SourceSeek-v0")``.
-Keyword arguments are ``EnvConfig`` fields.  Observations are float32 vectors
+Keyword arguments are ``EnvConfig`` fields, replacing the preset's.  Observations are float32 vectors
 laid out as ``observation.layout``; actions are the seven velocity
 set-points.  An episode ends in the env itself (goal, collision, or its
 horizon), so no ``TimeLimit`` is added.  The vector env resets a finished
@@ -33,21 +36,27 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 
 from sourceseek_jax import observation
 from sourceseek_jax.actions import NUM_ACTIONS
-from sourceseek_jax.config import EnvConfig
+from sourceseek_jax.config import PRESETS, EnvConfig
 from sourceseek_jax.env import SourceSeekEnv
 from sourceseek_jax.wrappers import AutoResetVecEnv
 
 ENV_ID = "SourceSeek-v0"
+IDEAL_ENV_ID = "SourceSeekIdeal-v0"
+#: The preset whose worlds each id builds.
+PRESET_OF_ID = {ENV_ID: "default", IDEAL_ENV_ID: "ideal"}
 #: Per-world metrics copied into ``info`` (NumPy arrays in the vector env).
 INFO_KEYS = ("success", "collision", "distance_m", "signal", "episode_return", "episode_length")
 
 
-def _config(num_envs: int, overrides: dict) -> EnvConfig:
+def _config(num_envs: int, preset: str, overrides: dict) -> EnvConfig:
+    """The ``preset``'s worlds with ``overrides`` (``EnvConfig`` fields) replaced, ``num_envs`` of them."""
+    if preset not in PRESETS:
+        raise ValueError(f"{ENV_ID}: preset must be one of {', '.join(sorted(PRESETS))}, got {preset!r}")
     known = {f.name for f in dataclasses.fields(EnvConfig)}
     unknown = sorted(set(overrides) - known)
     if unknown:
         raise TypeError(f"{ENV_ID}: unknown EnvConfig field(s) {', '.join(unknown)}")
-    return EnvConfig(**{**overrides, "num_envs": num_envs})
+    return dataclasses.replace(PRESETS[preset]().env, **{**overrides, "num_envs": num_envs})
 
 
 def _obs_space(config: EnvConfig) -> spaces.Box:
@@ -71,13 +80,13 @@ class SourceSeekGymEnv(gymnasium.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 5}
 
-    def __init__(self, render_mode: str | None = None, **config_overrides):
+    def __init__(self, render_mode: str | None = None, preset: str = "default", **config_overrides):
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"{ENV_ID}: render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
         self._view = None
         self._trace: list = []
-        self.config = _config(1, config_overrides)
+        self.config = _config(1, preset, config_overrides)
         self._env = SourceSeekEnv(self.config)
         self._reset = jax.jit(jax.vmap(self._env.reset))
         self._step = jax.jit(jax.vmap(self._env.step))
@@ -146,8 +155,8 @@ class SourceSeekVectorEnv(VectorEnv):
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.SAME_STEP}
 
-    def __init__(self, num_envs: int = 512, **config_overrides):
-        self.config = _config(num_envs, config_overrides)
+    def __init__(self, num_envs: int = 512, preset: str = "default", **config_overrides):
+        self.config = _config(num_envs, preset, config_overrides)
         self.num_envs = num_envs
         self._vec = AutoResetVecEnv(SourceSeekEnv(self.config))
         self._reset = jax.jit(self._vec.reset)
@@ -181,8 +190,10 @@ class SourceSeekVectorEnv(VectorEnv):
         return s.obs, s.reward.astype(np.float32), s.terminated, s.truncated, info
 
 
-gymnasium.register(
-    ENV_ID,
-    entry_point="sourceseek_jax.gym_env:SourceSeekGymEnv",
-    vector_entry_point="sourceseek_jax.gym_env:SourceSeekVectorEnv",
-)
+for _id, _preset in PRESET_OF_ID.items():
+    gymnasium.register(
+        _id,
+        entry_point="sourceseek_jax.gym_env:SourceSeekGymEnv",
+        vector_entry_point="sourceseek_jax.gym_env:SourceSeekVectorEnv",
+        kwargs={"preset": _preset},
+    )

@@ -8,14 +8,14 @@ import pytest
 gymnasium = pytest.importorskip("gymnasium")
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
-import sourceseek_jax.gym_env  # noqa: E402, F401  (registers SourceSeek-v0)
+import sourceseek_jax.gym_env  # noqa: E402, F401  (registers SourceSeek-v0 and SourceSeekIdeal-v0)
 from sourceseek_jax.actions import NUM_ACTIONS  # noqa: E402
 
 SMALL = {"num_trees": 10}
 
 
 def test_single_world_passes_check_env():
-    env = gymnasium.make("SourceSeek-v0", **SMALL)
+    env = gymnasium.make("SourceSeekIdeal-v0", **SMALL)
     with warnings.catch_warnings():
         # Velocities and the noisy signal have no hard bound, so the Box is unbounded on purpose.
         warnings.filterwarnings("ignore", message=".*Box observation space (minimum|maximum) value is")
@@ -31,7 +31,7 @@ def test_single_world_passes_check_env():
 
 
 def test_single_world_rejects_bad_actions_and_step_before_reset():
-    env = sourceseek_jax.gym_env.SourceSeekGymEnv(**SMALL)
+    env = sourceseek_jax.gym_env.SourceSeekGymEnv(preset="ideal", **SMALL)
     with pytest.raises(RuntimeError, match="reset"):
         env.step(0)
     env.reset(seed=0)
@@ -42,7 +42,7 @@ def test_single_world_rejects_bad_actions_and_step_before_reset():
 
 
 def test_vector_env_steps_all_worlds_and_resets_in_the_same_step():
-    envs = gymnasium.make_vec("SourceSeek-v0", num_envs=8, vectorization_mode="vector_entry_point", **SMALL)
+    envs = gymnasium.make_vec("SourceSeekIdeal-v0", num_envs=8, vectorization_mode="vector_entry_point", **SMALL)
     assert envs.metadata["autoreset_mode"] == gymnasium.vector.AutoresetMode.SAME_STEP
     obs, _ = envs.reset(seed=1)
     assert obs.shape == (8, envs.single_observation_space.shape[0])
@@ -63,7 +63,7 @@ def test_vector_env_steps_all_worlds_and_resets_in_the_same_step():
 
 
 def test_rgb_array_rendering_passes_check_env_and_shows_the_drone_moving():
-    env = gymnasium.make("SourceSeek-v0", render_mode="rgb_array", **SMALL)
+    env = gymnasium.make("SourceSeekIdeal-v0", render_mode="rgb_array", **SMALL)
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*Box observation space (minimum|maximum) value is")
         check_env(env.unwrapped)  # the render check included
@@ -77,3 +77,18 @@ def test_rgb_array_rendering_passes_check_env_and_shows_the_drone_moving():
     env.close()
     with pytest.raises(ValueError, match="render_mode"):
         sourceseek_jax.gym_env.SourceSeekGymEnv(render_mode="human")
+
+
+def test_the_default_id_is_the_task_train_py_trains_and_the_ideal_one_has_its_own():
+    import dataclasses
+
+    from sourceseek_jax.config import default_config, ideal_config
+
+    one = gymnasium.make("SourceSeek-v0").unwrapped
+    assert one.config == dataclasses.replace(default_config().env, num_envs=1)
+    many = gymnasium.make_vec("SourceSeek-v0", num_envs=4, vectorization_mode="vector_entry_point")
+    assert many.config == dataclasses.replace(default_config().env, num_envs=4)
+    ideal = gymnasium.make("SourceSeekIdeal-v0", num_trees=20).unwrapped
+    assert ideal.config == dataclasses.replace(ideal_config().env, num_envs=1, num_trees=20)
+    with pytest.raises(ValueError, match="preset"):
+        sourceseek_jax.gym_env.SourceSeekGymEnv(preset="realistic")

@@ -46,6 +46,7 @@ LAYERS = [
     "evaluate",
     "render",
     "gym_env",
+    "sb3",
     "launch",
     "commands",
 ]
