@@ -12,9 +12,11 @@ import argparse
 import dataclasses
 import difflib
 import functools
+import os
+import sys
 import typing
 
-from sourceseek_jax.config import PRESETS, Config, EnvConfig, TrainConfig
+from sourceseek_jax.config import PRESET_SUMMARIES, PRESETS, Config, EnvConfig, TrainConfig
 from sourceseek_jax.errors import UsageError
 
 
@@ -32,8 +34,30 @@ class Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
-#: The training command's name in its help and its errors.
+#: The training command's name in its errors.
 PROG = "train.py"
+
+#: Each command as it is run from a checkout, by its installed name.
+FROM_CHECKOUT = {
+    "sourceseek-train": "python train.py",
+    "sourceseek-evaluate": "python -m sourceseek_jax.evaluate",
+    "sourceseek-render": "python -m sourceseek_jax.render",
+}
+#: The training command's usage line and hints when the command that was run is not known.
+COMMAND = FROM_CHECKOUT["sourceseek-train"]
+
+
+def invoked(installed: str) -> bool:
+    """Whether the user ran the installed command ``installed`` (``sourceseek-train``, ...)."""
+    return bool(sys.argv) and os.path.basename(sys.argv[0]) == installed
+
+
+def spelled(installed: str, like: str | None = None) -> str:
+    """How to type the command ``installed`` in usage lines and hints: its installed name when
+    the user ran that (or, given ``like``, the command ``like`` as installed), else its checkout spelling."""
+    ran_installed = invoked(installed) if like is None else like in FROM_CHECKOUT
+    return installed if ran_installed else FROM_CHECKOUT[installed]
+
 
 #: Short spellings of some config flags.
 FLAG_ALIASES = {"scene_path": ("--scene",), "eval_every_epochs": ("--eval-every",)}
@@ -86,18 +110,37 @@ def _field_type(cls, field: dataclasses.Field):
 CONFIG_SECTIONS = (("env", EnvConfig, "world (EnvConfig)"), ("train", TrainConfig, "learner (TrainConfig)"))
 
 
-def build_parser(defaults: Config) -> Parser:
-    """The parser, with every config field as a flag showing its default."""
+def presets_help() -> str:
+    """One line per preset (``config.PRESET_SUMMARIES``)."""
+    return "\n".join(["presets (--preset):", *(f"  {n:<8} {PRESET_SUMMARIES[n]}" for n in sorted(PRESETS))])
+
+
+def build_parser(defaults: Config, prog: str = COMMAND) -> Parser:
+    """The parser of the command the user ran (``prog``), with every config field as a flag showing its default."""
     parser = Parser(
-        prog=PROG,
+        prog=prog,
         description="Train a DQN drone to find a heat source in batched MJX forest worlds.",
+        epilog=presets_help(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
         allow_abbrev=False,
     )
     run = parser.add_argument_group("run")
-    run.add_argument("--preset", choices=sorted(PRESETS), default="default", help="config preset (default: default)")
+    run.add_argument(
+        "--preset",
+        choices=sorted(PRESETS),
+        default="default",
+        help=f"config preset, one of {', '.join(sorted(PRESETS))} (each is listed below; default: default)",
+    )
     run.add_argument("--run-name", default=None, help="run directory name under --runs-dir (default: preset-time)")
     run.add_argument("--runs-dir", default="runs", help="where run directories are made (default: runs)")
-    run.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue the run in RUN_DIR")
+    run.add_argument(
+        "--run",
+        "--resume",
+        dest="resume",
+        default=None,
+        metavar="RUN_DIR",
+        help="continue the existing run in RUN_DIR (--resume is the older spelling)",
+    )
     run.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument(
@@ -119,11 +162,12 @@ def build_parser(defaults: Config) -> Parser:
     return parser
 
 
-def add_config_flags(group, cls, values, section: str, skip: tuple[str, ...] = ()) -> None:
+def add_config_flags(group, cls, values, section: str, skip: tuple[str, ...] = (), default_text=None) -> None:
     """One flag per field of the dataclass ``cls``, parsed into ``section.field``.
 
     Flags that are not given stay out of the namespace, so a caller can tell
-    an override from a default.
+    an override from a default.  Each help shows the field's value in
+    ``values``, or ``default_text`` where that is not the default (a run's own).
     """
     for field in dataclasses.fields(cls):
         if field.name in skip:
@@ -138,7 +182,7 @@ def add_config_flags(group, cls, values, section: str, skip: tuple[str, ...] = (
             type=kind,
             default=argparse.SUPPRESS,
             metavar=metavar,
-            help=f"{field.metadata.get('help', '')} (default: {shown})",
+            help=f"{field.metadata.get('help', '')} (default: {shown if default_text is None else default_text})",
         )
 
 
@@ -151,15 +195,15 @@ def _preset_from(argv: list[str]) -> str:
     return known.preset
 
 
-def parse_args(argv: list[str]) -> tuple[Config, argparse.Namespace]:
-    """Config and run options from the command line.
+def parse_args(argv: list[str], prog: str = COMMAND) -> tuple[Config, argparse.Namespace]:
+    """Config and run options from the command line of ``prog``.
 
     Raises:
       UsageError: one line naming the field and what is allowed.
     """
     preset = _preset_from(argv)
     base = PRESETS[preset]()
-    parser = build_parser(base)
+    parser = build_parser(base, prog)
     args = parser.parse_args(argv)
     overrides: dict[str, dict] = {"env": {}, "train": {}}
     for dest, value in vars(args).items():
@@ -176,6 +220,7 @@ def parse_args(argv: list[str]) -> tuple[Config, argparse.Namespace]:
     except ValueError as err:
         raise UsageError(as_flag_message(str(err))) from None
     args.config_overrides = overrides
+    args.prog = prog
     return config, args
 
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import sys
 
 from sourceseek_jax import hostdevices
+from sourceseek_jax.cli import spelled
 
 
 def train(argv: list[str] | None = None) -> int:
@@ -21,18 +22,18 @@ def train(argv: list[str] | None = None) -> int:
     hostdevices.configure_cache()
     from sourceseek_jax.launch import main
 
-    return main(argv)
+    return main(argv, prog=spelled("sourceseek-train"))
 
 
 def evaluate(argv: list[str] | None = None) -> int:
     """``sourceseek-evaluate``: held-out evaluation of a run against the baselines."""
     from sourceseek_jax.evaluate import main
 
-    return main(sys.argv[1:] if argv is None else list(argv))
+    return main(sys.argv[1:] if argv is None else list(argv), prog=spelled("sourceseek-evaluate"))
 
 
 def render(argv: list[str] | None = None) -> int:
     """``sourceseek-render``: videos of a run's greedy episodes, and a viewer file."""
     from sourceseek_jax.render import main
 
-    return main(sys.argv[1:] if argv is None else list(argv))
+    return main(sys.argv[1:] if argv is None else list(argv), prog=spelled("sourceseek-render"))

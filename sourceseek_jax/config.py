@@ -581,3 +581,9 @@ def seed_config() -> Config:
 
 
 PRESETS = {"default": default_config, "ideal": ideal_config, "seed": seed_config}
+#: Each preset in one line, for ``--help`` and the README.
+PRESET_SUMMARIES = {
+    "default": "the realistic task: noise, dimming trunks, a walking person, arenas of 30-100 m; 80 epochs",
+    "ideal": "the ideal sensor, a person standing still, 40 trunks in a 40 m arena (the fields' own defaults)",
+    "seed": "the report's learner on the ideal task: epsilon 0.9 to 0.3, Adam 1e-3, MSE loss, no Double DQN",
+}

@@ -127,11 +127,9 @@ def format_sweep(sweep: dict) -> str:
 
 def agent_policies(run, seeds: int) -> dict[str, Policy]:
     """The greedy agent of each seed: ``agent``, or ``agent/seed<i>`` for a ``--num-seeds`` run."""
-    from sourceseek_jax.agents.dqn.networks import make_policy
-
     if seeds == 1:
-        return {"agent": make_policy(run.trainer.network, run.params(0))}
-    return {f"agent/seed{i}": make_policy(run.trainer.network, run.params(i)) for i in range(seeds)}
+        return {"agent": run.policy(0)}
+    return {f"agent/seed{i}": run.policy(i) for i in range(seeds)}
 
 
 def _pick(policies: dict, wanted: list[str]) -> dict:
@@ -143,8 +141,27 @@ def add_world_flags(parser) -> None:
     """The world overrides of every command that flies a run (``--signal-noise-std 0.1``, ...)."""
     from sourceseek_jax.cli import add_config_flags
 
-    worlds = parser.add_argument_group("world overrides (not given: the run's own value; shown: EnvConfig's default)")
-    add_config_flags(worlds, EnvConfig, EnvConfig(), "env", skip=("num_envs", "scene_path"))
+    worlds = parser.add_argument_group(
+        "world overrides (a flag not given keeps the run's own value, in its config.json)"
+    )
+    add_config_flags(
+        worlds, EnvConfig, EnvConfig(), "env", skip=("num_envs", "scene_path"), default_text="the run's own value"
+    )
+
+
+def add_policies_flag(parser, default: str, default_text: str) -> None:
+    """``--policies`` (``--policy`` is its older spelling): a comma-separated list of ``policy_names``."""
+    parser.add_argument(
+        "--policies",
+        "--policy",
+        dest="policies",
+        default=default,
+        help=f"comma-separated policies, of: {', '.join(policy_names())} (default: {default_text})",
+    )
+
+
+def add_progress_flag(parser) -> None:
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar (it goes to stderr)")
 
 
 def world_overrides(args) -> dict:
@@ -217,22 +234,14 @@ def load_checked_run(args):
     return (run, *pinned_worlds(run.config.env, world_overrides(args)))
 
 
-def main(argv=None) -> int:
-    from sourceseek_jax import hostdevices
-    from sourceseek_jax.checkpoint import CheckpointError
+def build_parser(prog: str = "python -m sourceseek_jax.evaluate"):
+    """The evaluate command's flags; ``prog`` is the command as the user typed it."""
     from sourceseek_jax.cli import Parser
-    from sourceseek_jax.errors import UsageError, report
 
-    hostdevices.configure_cache()  # before anything compiles
-    names = policy_names()
-    parser = Parser(prog="python -m sourceseek_jax.evaluate", description=__doc__.splitlines()[0])
+    parser = Parser(prog=prog, description=__doc__.splitlines()[0])
     add_run_flags(parser, "held-out worlds: val (default) for tuning, test for the figures you report")
     parser.add_argument("--episodes", type=int, default=1000, help="held-out worlds per policy (default: 1000)")
-    parser.add_argument(
-        "--policies",
-        default=",".join(names),
-        help=f"comma-separated policies to fly, of: {', '.join(names)} (default: all)",
-    )
+    add_policies_flag(parser, ",".join(policy_names()), "all")
     parser.add_argument(
         "--sweep",
         choices=tuple(SWEEPS),
@@ -245,7 +254,18 @@ def main(argv=None) -> int:
         help="where the report goes, a .json file in an existing directory (default: eval.json, or "
         "sweep_<name>.json, in the run directory); a sweep's PNG and --plots' trajectories go beside it",
     )
+    add_progress_flag(parser)
     add_world_flags(parser)
+    return parser
+
+
+def main(argv=None, prog: str = "python -m sourceseek_jax.evaluate") -> int:
+    from sourceseek_jax import hostdevices
+    from sourceseek_jax.checkpoint import CheckpointError
+    from sourceseek_jax.errors import UsageError, report
+
+    hostdevices.configure_cache()  # before anything compiles
+    parser = build_parser(prog)
     try:
         args = parser.parse_args(argv)
         if args.episodes < 1:
@@ -280,7 +300,9 @@ def main(argv=None) -> int:
         "env_overrides": overrides,
     }
     if args.sweep:
-        sweep = run_sweep(sweep_configs, agents, wanted, args.episodes, args.eval_seed, args.split, field, task)
+        sweep = run_sweep(
+            sweep_configs, agents, wanted, args.episodes, args.eval_seed, args.split, field, task, not args.no_progress
+        )
         print(format_sweep(sweep))
         from sourceseek_jax.plots import plot_sweep
 
@@ -293,7 +315,8 @@ def main(argv=None) -> int:
 
     report = Path(args.out) if args.out else run_dir / "eval.json"
     policies = {**agents, **_pick(baseline_policies(env_config, task), wanted)}
-    rows = evaluate_policies(env_config, policies, args.episodes, args.eval_seed, args.split, task)
+    label = None if args.no_progress else "flying"
+    rows = evaluate_policies(env_config, policies, args.episodes, args.eval_seed, args.split, task, progress=label)
     print(format_table(rows))
     if breakdown := format_by_condition(rows):
         print(breakdown)
@@ -338,7 +361,15 @@ def _replaced(task: EnvConfig, overrides: dict, sweep: str) -> EnvConfig:
 
 
 def run_sweep(
-    configs: dict, agents: dict, wanted: list[str], episodes: int, eval_seed: int, split: str, field: str, task
+    configs: dict,
+    agents: dict,
+    wanted: list[str],
+    episodes: int,
+    eval_seed: int,
+    split: str,
+    field: str,
+    task,
+    progress: bool = False,
 ):
     """Every policy's success and collision rates at each of ``configs`` (value -> EnvConfig).
 
@@ -350,9 +381,10 @@ def run_sweep(
     success: dict = {}
     collision: dict = {}
     per_seed: dict = {}
-    for cfg in configs.values():
+    for value, cfg in configs.items():
         policies = {**agents, **_pick(baseline_policies(cfg, task), wanted)}
-        rows = evaluate_policies(cfg, policies, episodes, eval_seed, split, task)
+        label = f"{field}={value:g}" if progress else None
+        rows = evaluate_policies(cfg, policies, episodes, eval_seed, split, task, progress=label)
         if len(agents) > 1:
             for name in agents:
                 per_seed.setdefault(name, {"success_rate": [], "collision_rate": []})

@@ -15,6 +15,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+from tqdm import tqdm
 
 from sourceseek_jax import hostdevices, observation
 from sourceseek_jax.agents.policy import FunctionPolicy, Policy, what_it_sees
@@ -183,15 +184,17 @@ def evaluate_policies(
     split: str = "val",
     task: EnvConfig | None = None,
     compiler_options: dict | None = None,
+    progress: str | None = None,
 ) -> dict:
     """Summaries of every policy on the same held-out worlds (``episodes`` of ``split``).
 
     ``task`` is the task the drone was built for (``SourceSeekEnv``'s): its
     onboard filter assumes that task's ranges in worlds of ``env_config``.
-    ``compiler_options`` as ``fly_all``'s.
+    ``compiler_options`` and ``progress`` as ``fly_all``'s.
     """
     env = SourceSeekEnv(env_config, task)
-    results = fly_all(env, policies, eval_keys(split, eval_seed, episodes), compiler_options=compiler_options)
+    keys = eval_keys(split, eval_seed, episodes)
+    results = fly_all(env, policies, keys, compiler_options=compiler_options, progress=progress)
     return {name: summarize(result) for name, result in results.items()}
 
 
@@ -201,8 +204,12 @@ def fly_all(
     keys: jax.Array,
     record_path: bool = False,
     compiler_options: dict | None = None,
+    progress: str | None = None,
 ) -> dict:
     """``rollout`` of every policy in the worlds of ``keys``, fetched to the host, by name.
+
+    With ``progress`` (its label), a progress bar on stderr counts the policies
+    flown; the first one waits for the compile.
 
     Every policy shares one compiled rollout: the policy is picked by an index
     (``lax.switch``) and the memory carried is every policy's own, side by side,
@@ -218,7 +225,13 @@ def fly_all(
         return rollout(env, _switched([policies[n] for n in names], index), keys, record_path)
 
     run = jax.jit(fly, compiler_options=options or None)
-    return {name: jax.device_get(run(keys, jnp.int32(i))) for i, name in enumerate(names)}
+    out = {}
+    with tqdm(total=len(names), desc=progress, unit="policy", disable=progress is None, dynamic_ncols=True) as bar:
+        for i, name in enumerate(names):
+            bar.set_postfix_str(name)
+            out[name] = jax.device_get(run(keys, jnp.int32(i)))
+            bar.update(1)
+    return out
 
 
 def _switched(policies: list[Policy], index: jax.Array) -> FunctionPolicy:

@@ -14,7 +14,7 @@ import sys
 import time
 from pathlib import Path
 
-from sourceseek_jax.cli import PROG, flag, parse_args
+from sourceseek_jax.cli import COMMAND, PROG, flag, parse_args
 from sourceseek_jax.config import Config
 from sourceseek_jax.errors import EXIT_USAGE, UsageError, one_line, report
 from sourceseek_jax.runs import load_run_config, prepare_run_dir, run_dir_of
@@ -88,14 +88,15 @@ def process_group_of(args: argparse.Namespace):
         raise UsageError(str(err)) from None
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, prog: str = COMMAND) -> int:
+    """The training command, as the user typed it (``prog``: its usage line and hints)."""
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
-        config, args = parse_args(argv)
+        config, args = parse_args(argv, prog)
         if args.resume:
             given = {k: v for s in args.config_overrides.values() for k, v in s.items()}
             if given:
-                raise UsageError(f"--resume takes the run's own config; drop {', '.join(map(flag, given))}")
+                raise UsageError(f"--run takes the run's own config; drop {', '.join(map(flag, given))}")
             config = load_run_config(Path(args.resume))
         group = process_group_of(args)
     except UsageError as err:
@@ -143,5 +144,11 @@ def _train(config: Config, args: argparse.Namespace, run_dir: Path, mesh) -> int
 
     with _Interrupt() as interrupt:
         return run_training(
-            config, run_dir, resume=bool(args.resume), progress=not args.no_progress, interrupt=interrupt, mesh=mesh
+            config,
+            run_dir,
+            resume=bool(args.resume),
+            progress=not args.no_progress,
+            interrupt=interrupt,
+            mesh=mesh,
+            command=args.prog,
         )

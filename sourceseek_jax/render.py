@@ -82,35 +82,38 @@ def world_frames(env_config, world, traces: dict, gl: bool) -> list[np.ndarray]:
     return frames
 
 
-def main(argv=None) -> int:
-    from sourceseek_jax import hostdevices
-    from sourceseek_jax.checkpoint import CheckpointError
+def build_parser(prog: str = "python -m sourceseek_jax.render"):
+    """The render command's flags; ``prog`` is the command as the user typed it."""
     from sourceseek_jax.cli import Parser
-    from sourceseek_jax.errors import UsageError, report
-    from sourceseek_jax.evaluate import add_run_flags, add_world_flags, chosen_policies, load_checked_run, policy_names
+    from sourceseek_jax.evaluate import add_policies_flag, add_progress_flag, add_run_flags, add_world_flags
 
-    hostdevices.configure_cache()  # before anything compiles
-    names = policy_names()
-    parser = Parser(prog="python -m sourceseek_jax.render", description=__doc__.splitlines()[0])
+    parser = Parser(prog=prog, description=__doc__.splitlines()[0])
     add_run_flags(parser, "held-out worlds of this split (default: val)")
-    parser.add_argument(
-        "--policy",
-        default="agent",
-        help=f"comma-separated policies, side by side, of: {', '.join(names)} "
-        "(default: agent; seed 0 of a multi-seed run)",
-    )
+    add_policies_flag(parser, "agent", "agent; side by side, seed 0 of a multi-seed run")
     parser.add_argument("--episodes", type=int, default=1, help="held-out worlds, one after another (default: 1)")
     parser.add_argument("--out", help="the video, .mp4 or .gif (default: both, in the run's videos/)")
     parser.add_argument("--fps", type=float, default=10.0, help="frames per second; 5 is real time (default: 10)")
     parser.add_argument("--viewer", help="also write the first world with the first policy's path as MJCF (.xml)")
+    add_progress_flag(parser)
     add_world_flags(parser)
+    return parser
+
+
+def main(argv=None, prog: str = "python -m sourceseek_jax.render") -> int:
+    from sourceseek_jax import hostdevices
+    from sourceseek_jax.checkpoint import CheckpointError
+    from sourceseek_jax.errors import UsageError, report
+    from sourceseek_jax.evaluate import chosen_policies, load_checked_run
+
+    hostdevices.configure_cache()  # before anything compiles
+    parser = build_parser(prog)
     try:
         args = parser.parse_args(argv)
         if args.episodes < 1:
             raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
         if not args.fps > 0:
             raise UsageError(f"--fps must be > 0, got {args.fps}")
-        wanted = chosen_policies(args.policy, "--policy")
+        wanted = chosen_policies(args.policies, "--policies")
         if args.out:
             _check_out(Path(args.out), "--out", FORMATS)
         if args.viewer:
@@ -142,7 +145,7 @@ def _render(args, run, env_config, wanted: list[str]) -> int:
     env = SourceSeekEnv(env_config, task)
     keys = eval_keys(args.split, args.eval_seed, args.episodes)
     worlds = jax.device_get(jax.jit(jax.vmap(env.reset))(keys))
-    traces = fly_all(env, policies, keys, record_path=True)
+    traces = fly_all(env, policies, keys, record_path=True, progress=None if args.no_progress else "flying")
 
     def world(k):
         return jax.tree.map(lambda x: x[k], worlds)
@@ -156,13 +159,15 @@ def _render(args, run, env_config, wanted: list[str]) -> int:
         print(f"frames: MuJoCo's renderer (MUJOCO_GL={os.environ.get('MUJOCO_GL', 'default')}) and the map")
     else:
         print(f"{PROG}: no OpenGL context for MuJoCo's renderer ({reason}); drawing the matplotlib map alone")
+    from tqdm import tqdm
+
     frames = []
-    for k in range(args.episodes):
+    for k in tqdm(range(args.episodes), desc="drawing", unit="world", disable=args.no_progress, dynamic_ncols=True):
         frames += world_frames(env_config, world(k), {n: trace(n, k) for n in policies}, gl)
         summary = ", ".join(
             f"{n} {_OUTCOMES[int(traces[n]['outcome'][k])]} in {int(traces[n]['steps'][k])} steps" for n in policies
         )
-        print(f"world {k}: {summary}")
+        tqdm.write(f"world {k}: {summary}")
     if args.out:
         outs = [Path(args.out)]
     else:

@@ -42,7 +42,7 @@ def config_from_dict(data: dict) -> Config:
     return Config(env=build(EnvConfig, data["env"]), train=build(TrainConfig, data["train"]))
 
 
-def load_run_config(run_dir: Path, flag: str = "--resume") -> Config:
+def load_run_config(run_dir: Path, flag: str = "--run") -> Config:
     """The ``Config`` in ``run_dir/config.json``; ``flag`` names the option in the error."""
     path = Path(run_dir) / "config.json"
     if not path.is_file():
@@ -108,13 +108,13 @@ def prepare_run_dir(config: Config, args: argparse.Namespace, stamp: float | Non
     run_dir = run_dir_of(args, stamp)
     if args.resume:
         if not run_dir.is_dir():
-            raise UsageError(f"--resume {run_dir}: no such run directory")
-        _check_writable(run_dir, "--resume")
-        check_free_space(config, run_dir, "--resume")
+            raise UsageError(f"--run {run_dir}: no such run directory")
+        _check_writable(run_dir, "--run")
+        check_free_space(config, run_dir, "--run")
         return run_dir
     root = run_dir.parent
     if run_dir.exists() and not args.overwrite:
-        raise UsageError(f"run directory {run_dir} exists; pass --overwrite to replace it or --resume {run_dir}")
+        raise UsageError(f"run directory {run_dir} exists; pass --overwrite to replace it, or --run {run_dir} to go on")
     try:
         root.mkdir(parents=True, exist_ok=True)
     except OSError as err:
@@ -146,6 +146,12 @@ class Run:
         if self.config.train.num_seeds == 1:
             return params
         return jax.tree.map(lambda x: x[seed_index], params)
+
+    def policy(self, seed_index: int = 0):
+        """The greedy agent (of seed ``seed_index``) as a ``Policy``: ``init(key)``, ``act(memory, obs, key)``."""
+        from sourceseek_jax.agents.dqn.networks import make_policy
+
+        return make_policy(self.trainer.network, self.params(seed_index))
 
 
 def load_run(

@@ -19,7 +19,7 @@ from sourceseek_jax import replay as replay_lib
 from sourceseek_jax.agents.dqn.networks import make_policy
 from sourceseek_jax.agents.dqn.train import Trainer, make_train
 from sourceseek_jax.checkpoint import BEST, Checkpointer, CheckpointError
-from sourceseek_jax.cli import PROG
+from sourceseek_jax.cli import COMMAND, PROG, spelled
 from sourceseek_jax.config import Config
 from sourceseek_jax.errors import report
 from sourceseek_jax.heldout import eval_keys, rollout
@@ -158,8 +158,13 @@ def read_metrics(path: Path, upto_epoch: int | None = None) -> list[dict]:
     return [r for r in rows if upto_epoch is None or r["epoch"] <= upto_epoch]
 
 
-def run_training(config: Config, run_dir: Path, resume: bool, progress: bool, interrupt, mesh=None) -> int:
+def run_training(
+    config: Config, run_dir: Path, resume: bool, progress: bool, interrupt, mesh=None, command: str = COMMAND
+) -> int:
     """Trains ``config`` in ``run_dir``, its worlds sharded over ``mesh``; returns the exit code.
+
+    ``command`` is the training command as the user typed it: the hints at the
+    end name it, and the evaluate and render commands spelled the same way.
 
     With several processes (``distributed``) every process runs this; only
     process 0 prints progress and writes metrics and plots, and a Ctrl-C on
@@ -203,15 +208,15 @@ def run_training(config: Config, run_dir: Path, resume: bool, progress: bool, in
             f"training stopped and {kept} in {run_dir} (lower learning_rate or reward_scale)",
         )
         return EXIT_NONFINITE
+    evaluate, render = (spelled(c, like=command) for c in ("sourceseek-evaluate", "sourceseek-render"))
+    then = f"evaluate with: {evaluate} --run {run_dir} --split test; watch it with: {render} --run {run_dir}"
     if reached is not None:
-        print(
-            f"reached the target validation success {cfg.target_success:g} ({reached:.3f}) at epoch {epoch} "
-            f"of {cfg.epochs}; evaluate with: python -m sourceseek_jax.evaluate --run {run_dir}"
-        )
+        target = f"{cfg.target_success:g} ({reached:.3f})"
+        print(f"reached the target validation success {target} at epoch {epoch} of {cfg.epochs}; {then}")
     elif epoch < cfg.epochs:
-        print(f"stopped after epoch {epoch} of {cfg.epochs}; continue with: python train.py --resume {run_dir}")
+        print(f"stopped after epoch {epoch} of {cfg.epochs}; continue with: {command} --run {run_dir}")
     else:
-        print(f"done: {epoch} epochs; evaluate with: python -m sourceseek_jax.evaluate --run {run_dir}")
+        print(f"done: {epoch} epochs; {then}")
     return 0
 
 

@@ -88,7 +88,7 @@ def test_ctrl_c_saves_a_checkpoint_exits_0_and_says_how_to_resume(tmp_path):
     proc.send_signal(signal.SIGINT)
     out, _ = proc.communicate(timeout=120)
     assert proc.returncode == 0
-    assert f"--resume {run_dir}" in out
+    assert f"python train.py --run {run_dir}" in out
     stopped = _latest(run_dir)
     assert 1 <= stopped < 1000
     rows = (run_dir / "metrics.jsonl").read_text().splitlines()

@@ -36,7 +36,7 @@ def _steps(printed: str) -> dict:
 @needs_gl
 def test_a_video_has_a_frame_per_step_in_mp4_and_gif(tiny_run, tmp_path, capsys):
     run = shutil.copytree(tiny_run, tmp_path / "r")
-    assert render.main(["--run", str(run), "--policy", "agent,oracle", *SHORT]) == 0
+    assert render.main(["--run", str(run), "--policies", "agent,oracle", *SHORT]) == 0
     printed = capsys.readouterr().out
     steps = _steps(printed)
     assert set(steps) == {"agent", "oracle"}
@@ -86,7 +86,7 @@ def test_the_viewer_file_loads_in_mujoco_and_replays_the_path(tiny_run, tmp_path
 
     monkeypatch.setattr(frames, "gl_reason", lambda scene_path: "not needed here")  # the map alone: quicker
     world = tmp_path / "world.xml"
-    argv = ["--run", str(tiny_run), "--policy", "oracle", "--out", str(tmp_path / "v.gif"), "--viewer", str(world)]
+    argv = ["--run", str(tiny_run), "--policies", "oracle", "--out", str(tmp_path / "v.gif"), "--viewer", str(world)]
     assert render.main(argv + SHORT) == 0
     steps = _steps(capsys.readouterr().out)["oracle"]
     model = mujoco.MjModel.from_xml_path(str(world))
@@ -105,7 +105,8 @@ def test_the_viewer_file_loads_in_mujoco_and_replays_the_path(tiny_run, tmp_path
 @pytest.mark.parametrize(
     "extra,needle",
     [
-        (["--policy", "agent,infotaxis"], "infotaxis"),
+        (["--policies", "agent,infotaxis"], "infotaxis"),
+        (["--policy", "agent,infotaxis"], "infotaxis"),  # the older spelling still parses
         (["--episodes", "0"], "--episodes"),
         (["--out", "/proc/no/video.mp4"], "cannot write"),
         (["--out", "video.avi"], ".mp4 or .gif"),

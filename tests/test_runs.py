@@ -15,10 +15,10 @@ def test_existing_run_directory_is_not_overwritten(tiny_run, capsys):
 
 
 def test_resume_errors_name_the_path(tmp_path, capsys):
-    assert launch.main(["--resume", str(tmp_path / "nope")]) == 2
-    assert str(tmp_path / "nope") in capsys.readouterr().err
+    assert launch.main(["--run", str(tmp_path / "nope")]) == 2
+    assert f"--run {tmp_path / 'nope'}" in capsys.readouterr().err
     (tmp_path / "empty").mkdir()
-    assert launch.main(["--resume", str(tmp_path / "empty")]) == 2
+    assert launch.main(["--resume", str(tmp_path / "empty")]) == 2  # the older spelling
     assert "config.json" in capsys.readouterr().err
 
 
