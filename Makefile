@@ -48,16 +48,21 @@ lint: $(VENV)/.installed
 	$(PY) -m ruff check sourceseek_jax tests benchmarks train.py
 	$(PY) -m ruff format --check sourceseek_jax tests benchmarks train.py
 
+# The benchmarks' figures go to $(OUT) (default runs/bench, ignored by git), never over
+# the committed ones in docs/ unless asked: make bench OUT=docs.
+OUT ?= runs/bench
 bench: $(VENV)/.installed
+	mkdir -p $(OUT)
 	$(PY) benchmarks/physics.py
 	$(PY) benchmarks/env_throughput.py
-	$(PY) benchmarks/train_throughput.py --out docs
+	$(PY) benchmarks/train_throughput.py --out $(OUT)
 
 # Stable-Baselines3 and torch (CPU build) only here, never for training or tests.
 bench-peer: $(VENV)/.installed
 	$(PY) -m pip install -q -e '.[bench]'
+	mkdir -p $(OUT)
 	$(PY) benchmarks/peer_sb3.py
-	$(PY) benchmarks/time_to_solve.py --out docs
+	$(PY) benchmarks/time_to_solve.py --out $(OUT)
 
 soak: $(VENV)/.installed
 	$(PY) benchmarks/soak.py
