@@ -23,15 +23,16 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from sourceseek_jax import pairing
 from sourceseek_jax.agents.baselines import baseline_policies
 from sourceseek_jax.agents.policy import Policy
-from sourceseek_jax.config import EnvConfig
+from sourceseek_jax.config import RANGE_FIELDS, EnvConfig, as_range
 from sourceseek_jax.env import SourceSeekEnv
 from sourceseek_jax.files import write_atomic
 from sourceseek_jax.heldout import SPLITS, eval_keys, evaluate_policies, fly_all
 
 PROG = "evaluate"
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3  # 3: per_world records, found_by, paired
 
 #: ``--sweep NAME``: the world setting it varies and its values.
 SWEEPS = {
@@ -41,6 +42,26 @@ SWEEPS = {
     "arena": ("arena_size_m", (40.0, 60.0, 100.0)),
     "trees": ("num_trees", (0, 20, 40, 80)),
 }
+
+
+#: The deadlines, seconds, at which the share of worlds found is printed and kept.
+DEADLINES_S = (15.0, 30.0, 60.0, 120.0)
+
+
+def hardest_corner(task: EnvConfig) -> dict:
+    """Every range of ``task`` at its hardest end: the most noise, the strongest dimming (the least
+    attenuation factor), the fastest walker and the largest arena."""
+    noise, attenuation, speed, arena = (as_range(getattr(task, f)) for f in RANGE_FIELDS)
+    return {
+        "signal_noise_std": noise[1],
+        "los_attenuation": attenuation[0],
+        "source_speed_mps": speed[1],
+        "arena_size_m": arena[1],
+    }
+
+
+#: ``--worlds NAME``: named sets of worlds, each the run's task with some world fields pinned.
+WORLD_SETS = {"hardest": hardest_corner}
 
 
 #: The figures of a row that ``seed_spread`` gives a mean and a spread of.
@@ -96,6 +117,36 @@ def format_spread(name: str, spread: dict) -> str:
     )
 
 
+def format_paired(reference: str, paired: dict) -> str:
+    """Every policy against ``reference`` on the same worlds: the success difference and the step ratio."""
+    worlds = next(iter(paired.values()))["success_difference"]["worlds"] if paired else 0
+    lines = [
+        f"paired with {reference} on the same {worlds} worlds: success difference [95% exact paired interval] "
+        f"(McNemar p), and steps / {reference}'s on the worlds both found [95% bootstrap] (worlds)"
+    ]
+    for name, p in paired.items():
+        d, r = p["success_difference"], p["step_ratio"]
+        lo, hi = d["ci95"]
+        ratio = (
+            "-" if r["ratio"] is None else f"{r['ratio']:.3f} [{r['ci95'][0]:.3f}, {r['ci95'][1]:.3f}] ({r['worlds']})"
+        )
+        lines.append(f"  {name:<17}{d['difference']:+.3f} [{lo:+.3f}, {hi:+.3f}] (p {d['p_value']:.2f})   {ratio}")
+    return "\n".join(lines)
+
+
+def format_found_by(rows: dict) -> str:
+    """The share of worlds found within each deadline, and the restricted mean time, for every policy."""
+    first = next(iter(rows.values()))["found_by"]
+    heads = "".join(f"{f'<= {d:g} s':>9}" for d in first["deadlines_s"])
+    lines = [f"found within     {heads}   restricted mean s (a miss at the {first['cap_s']:g} s cap)"]
+    for name, row in rows.items():
+        f = row["found_by"]
+        lines.append(
+            f"  {name:<15}" + "".join(f"{v:>9.3f}" for v in f["found_share"]) + f"{f['restricted_mean_s']:>12.1f}"
+        )
+    return "\n".join(lines)
+
+
 def format_by_condition(rows: dict) -> str:
     """Success (collision) of every policy in bins of each range field its worlds drew; empty if none varied."""
     lines = []
@@ -141,8 +192,13 @@ def add_world_flags(parser) -> None:
     """The world overrides of every command that flies a run (``--signal-noise-std 0.1``, ...)."""
     from sourceseek_jax.cli import add_config_flags
 
-    worlds = parser.add_argument_group(
-        "world overrides (a flag not given keeps the run's own value, in its config.json)"
+    worlds = parser.add_argument_group("worlds (a flag not given keeps the run's own value, in its config.json)")
+    worlds.add_argument(
+        "--worlds",
+        choices=tuple(WORLD_SETS),
+        default=None,
+        help="a named set of worlds: hardest = every range of the run's task at its hardest end (the most noise, "
+        "the strongest dimming, the fastest walker, the largest arena); world flags given too win",
     )
     add_config_flags(
         worlds, EnvConfig, EnvConfig(), "env", skip=("num_envs", "scene_path"), default_text="the run's own value"
@@ -165,8 +221,13 @@ def add_progress_flag(parser) -> None:
 
 
 def world_overrides(args) -> dict:
-    """The ``EnvConfig`` fields the world flags of ``add_world_flags`` set."""
+    """The ``EnvConfig`` fields the world flags of ``add_world_flags`` set (not ``--worlds``)."""
     return {k.split(".", 1)[1]: v for k, v in vars(args).items() if k.startswith("env.")}
+
+
+def world_set(args, task: EnvConfig) -> dict:
+    """The fields ``--worlds`` pins in ``task``'s worlds (none without it)."""
+    return WORLD_SETS[args.worlds](task) if getattr(args, "worlds", None) else {}
 
 
 def pinned_worlds(task: EnvConfig, overrides: dict) -> tuple[EnvConfig, dict]:
@@ -231,7 +292,7 @@ def load_checked_run(args):
     if args.checkpoint == "best" and not (run_dir / BEST).is_dir():
         raise UsageError(f"--checkpoint best: {run_dir} has no {BEST}/ (it never validated: --eval-every 0)")
     run = load_run(run_dir, best=args.checkpoint == "best")
-    return (run, *pinned_worlds(run.config.env, world_overrides(args)))
+    return (run, *pinned_worlds(run.config.env, {**world_set(args, run.config.env), **world_overrides(args)}))
 
 
 def build_parser(prog: str = "python -m sourceseek_jax.evaluate"):
@@ -279,7 +340,8 @@ def main(argv=None, prog: str = "python -m sourceseek_jax.evaluate") -> int:
             field, values = SWEEPS[args.sweep]
             if field in given:
                 raise UsageError(f"--sweep {args.sweep} varies --{field.replace('_', '-')}; do not also pin it")
-            sweep_configs = {v: _replaced(run.config.env, {**given, field: v}, args.sweep) for v in values}
+            named = world_set(args, run.config.env)
+            sweep_configs = {v: _replaced(run.config.env, {**named, **given, field: v}, args.sweep) for v in values}
     except (UsageError, ValueError, CheckpointError) as err:
         return report(PROG, err)
 
@@ -296,6 +358,7 @@ def main(argv=None, prog: str = "python -m sourceseek_jax.evaluate") -> int:
         "split": args.split,
         "episodes": args.episodes,
         "eval_seed": args.eval_seed,
+        "worlds": args.worlds,
         "num_seeds": seeds,
         "env_overrides": overrides,
     }
@@ -320,12 +383,27 @@ def main(argv=None, prog: str = "python -m sourceseek_jax.evaluate") -> int:
     print(format_table(rows))
     if breakdown := format_by_condition(rows):
         print(breakdown)
+    period, cap = env_config.control_period_s, env_config.max_episode_steps
+    for row in rows.values():
+        row["found_by"] = pairing.found_by(
+            row["per_world"]["outcome"], row["per_world"]["steps"], period, cap, DEADLINES_S
+        )
+    print(format_found_by(rows))
     summary = {**common, "policies": rows}
+    paired = {
+        ref: {n: pairing.paired_with(rows[ref]["per_world"], r["per_world"]) for n, r in rows.items() if n != ref}
+        for ref in agents
+    }
+    for ref, against in paired.items():
+        if against:
+            print(format_paired(ref, against))
+    if paired:
+        summary["paired"] = paired
     if len(agents) > 1:
         summary["agent_over_seeds"] = seed_spread([rows[n] for n in agents])
         print(format_spread("agent", summary["agent_over_seeds"]))
     if args.plots:
-        from sourceseek_jax.plots import plot_trajectories
+        from sourceseek_jax.plots import plot_found_by, plot_trajectories
 
         env = SourceSeekEnv(env_config, task)
         keys = eval_keys(args.split, args.eval_seed, 4)
@@ -333,7 +411,15 @@ def main(argv=None, prog: str = "python -m sourceseek_jax.evaluate") -> int:
         paths = fly_all(env, shown, keys, record_path=True)
         worlds = jax.device_get(jax.jit(jax.vmap(env.reset))(keys))
         picture = report.with_name(report.stem + "_trajectories.png") if args.out else run_dir / "trajectories.png"
-        summary["plots"] = [str(plot_trajectories(env_config, worlds, paths, picture))]
+        found = report.with_name(report.stem + "_found_by_t.png") if args.out else run_dir / "found_by_t.png"
+        curves = {
+            n: pairing.found_curve(r["per_world"]["outcome"], r["per_world"]["steps"], period, cap)
+            for n, r in rows.items()
+        }
+        summary["plots"] = [
+            str(plot_trajectories(env_config, worlds, paths, picture)),
+            str(plot_found_by(curves, cap * period, found)),
+        ]
     out = write_atomic(report, json.dumps(summary, indent=2) + "\n")
     print(f"wrote {out}")
     return 0

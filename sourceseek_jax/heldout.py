@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm import tqdm
 
-from sourceseek_jax import hostdevices, observation
+from sourceseek_jax import hostdevices, observation, pairing
 from sourceseek_jax.agents.policy import FunctionPolicy, Policy, what_it_sees
 from sourceseek_jax.config import RANGE_FIELDS, EnvConfig
 from sourceseek_jax.env import SourceSeekEnv
@@ -145,6 +145,7 @@ def summarize(result: dict) -> dict:
         k: int(np.sum(np.asarray(result[k])[crashed] > 0)) for k in ("hit_trunk", "hit_ground", "out_of_arena")
     }
     row["by_condition"] = by_condition(result)
+    row["per_world"] = pairing.per_world(result)
     return row
 
 

@@ -134,3 +134,23 @@ def plot_sweep(sweep: dict, path: Path) -> Path:
     axes[0].legend(fontsize=7)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def plot_found_by(curves: dict, cap_s: float, path: Path) -> Path:
+    """The share of worlds found by each time, one line per policy: ``curves[name] = (seconds, share)``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=110)
+    for name, (seconds, share) in curves.items():
+        ax.step(seconds, share, where="post", lw=2.2 if name.startswith("agent") else 1.2, label=name)
+    ax.set_xlim(0, cap_s)
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_xlabel("time since the start, s")
+    ax.set_ylabel("share of worlds found")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    return _save(fig, path)

@@ -11,14 +11,17 @@ import pytest
 from .conftest import the_error_line
 
 
-def test_eval_json_schema(tiny_run, tmp_path):
+def test_eval_json_schema(tiny_run, tmp_path, capsys):
     from sourceseek_jax import evaluate
 
     shutil.copytree(tiny_run, tmp_path / "r")  # evaluate writes into the run directory
-    argv = ["--run", str(tmp_path / "r"), "--episodes", "20", "--num-trees", "5", "--split", "test"]
+    argv = ["--run", str(tmp_path / "r"), "--episodes", "20", "--num-trees", "5", "--split", "test", "--no-progress"]
     assert evaluate.main(argv) == 0
+    printed = capsys.readouterr()
+    assert "found within" in printed.out and "paired with agent on the same 20 worlds" in printed.out
+    assert "flying" not in printed.err  # --no-progress: no bar
     report = json.loads((tmp_path / "r" / "eval.json").read_text())
-    assert report["schema_version"] == 2 and report["episodes"] == 20
+    assert report["schema_version"] == 3 and report["episodes"] == 20
     assert report["split"] == "test" and report["num_seeds"] == 1
     assert report["checkpoint"] == "latest" and report["checkpoint_epoch"] == 4
     assert report["env_overrides"] == {"num_trees": 5}
@@ -37,6 +40,22 @@ def test_eval_json_schema(tiny_run, tmp_path):
         ):
             assert key in row
         assert row["success_rate"] + row["collision_rate"] + row["timeout_rate"] == pytest.approx(1.0)
+        # Every world's record, in world order, so that anyone can pair policies.
+        worlds = row["per_world"]
+        assert len(worlds["outcome"]) == len(worlds["steps"]) == len(worlds["start_distance_m"]) == 20
+        assert worlds["outcome"].count("found") / 20 == pytest.approx(row["success_rate"])
+        assert worlds["outcome"].count("crashed") / 20 == pytest.approx(row["collision_rate"])
+        assert len(row["found_by"]["found_share"]) == len(evaluate.DEADLINES_S)
+        assert row["found_by"]["found_share"][-1] <= row["success_rate"]
+    # The same worlds for every policy: the same start distances.
+    distances = {tuple(r["per_world"]["start_distance_m"]) for r in report["policies"].values()}
+    assert len(distances) == 1
+    paired = report["paired"]["agent"]
+    assert set(paired) == searchers
+    oracle = paired["oracle"]
+    found = {n: np.array(report["policies"][n]["per_world"]["outcome"]) == "found" for n in ("agent", "oracle")}
+    assert oracle["success_difference"]["difference"] == pytest.approx(found["oracle"].mean() - found["agent"].mean())
+    assert oracle["step_ratio"]["worlds"] == int(np.sum(found["oracle"] & found["agent"]))
     assert evaluate.main(["--run", str(tmp_path / "missing")]) == 2
 
 
@@ -196,6 +215,26 @@ def test_best_of_a_run_that_never_validated_is_one_line_and_exit_2(tiny_run, tmp
     assert evaluate.main(["--run", str(tmp_path / "r"), "--checkpoint", "best"]) == 2
     assert "--checkpoint best" in the_error_line(capsys, "evaluate")
     assert not (tmp_path / "r" / "best").exists() and not (tmp_path / "r" / "eval.json").exists()
+
+
+def test_the_hardest_corner_is_every_range_at_its_hard_end():
+    from sourceseek_jax import evaluate
+    from sourceseek_jax.config import default_config
+
+    task = default_config().env
+    assert evaluate.hardest_corner(task) == {
+        "signal_noise_std": 0.15,
+        "los_attenuation": 0.6,
+        "source_speed_mps": 1.2,
+        "arena_size_m": 100.0,
+    }
+    args = evaluate.build_parser().parse_args(["--run", "r", "--worlds", "hardest", "--signal-noise-std", "0.1"])
+    worlds, overrides = evaluate.pinned_worlds(
+        task, {**evaluate.world_set(args, task), **evaluate.world_overrides(args)}
+    )
+    assert worlds.signal_noise_std == (0.1, 0.1)  # a flag given too wins
+    assert worlds.los_attenuation == (0.6, 0.6) and worlds.arena_size_m == (100.0, 100.0)
+    assert worlds.num_trees == task.num_trees  # the largest arena keeps every trunk
 
 
 def test_a_pinned_arena_keeps_the_runs_trunk_density():
