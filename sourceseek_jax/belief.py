@@ -149,6 +149,31 @@ def spread(belief: Belief) -> jax.Array:
     return jnp.sqrt(weights @ (belief.particles - weights @ belief.particles) ** 2)
 
 
+#: ``polar_map``'s rings: the outer edge of each, m; the last holds every hypothesis beyond 64 m.
+MAP_RING_EDGES_M = (4.0, 8.0, 16.0, 32.0, 64.0, float("inf"))
+#: ``polar_map``'s sectors, the first centred on +x, counter-clockwise.
+MAP_SECTORS = 8
+MAP_CELLS = MAP_SECTORS * len(MAP_RING_EDGES_M)
+
+
+def polar_map(belief: Belief, pos: jax.Array) -> jax.Array:
+    """The posterior's weight in each cell of a log-polar grid centred on ``pos`` (2,), aligned with the world.
+
+    Sector-major (``MAP_SECTORS`` sectors of 45 degrees, the first centred on
+    +x) and ring-minor (``MAP_RING_EDGES_M``: fine near the drone, where the
+    choice of heading matters most, coarse far off, and the whole arena in
+    it wherever the drone is).  The cells sum to 1: a map of where the
+    filter's hypotheses are, not only their mean and spread.
+    """
+    offset = belief.particles - pos
+    distance = jnp.linalg.norm(offset, axis=-1)
+    turn = jnp.mod(jnp.arctan2(offset[:, 1], offset[:, 0]) / (2 * jnp.pi) + 0.5 / MAP_SECTORS, 1.0)
+    sector = jnp.minimum((turn * MAP_SECTORS).astype(jnp.int32), MAP_SECTORS - 1)
+    ring = jnp.searchsorted(jnp.asarray(MAP_RING_EDGES_M[:-1]), distance, side="right").astype(jnp.int32)
+    cell = sector * len(MAP_RING_EDGES_M) + ring
+    return jnp.zeros(MAP_CELLS).at[cell].add(jnp.exp(belief.log_weights))
+
+
 def probe_gains(belief: Belief, pos: jax.Array, altitude: jax.Array, model: SensorModel) -> jax.Array:
     """(4,) how well a reading ``LOOKAHEAD_M`` along each horizontal heading (``HORIZONTAL``'s order)
     would tell the hypotheses apart, from 0 (the least of the four) to 1 (the most).

@@ -290,6 +290,12 @@ class EnvConfig:
         "closing the gap (the belief searcher's action, one-hot); needs belief_particles > 0",
         relative(lambda v, c: not v or c.belief_particles > 0, lambda c: "false without belief_particles"),
     )
+    belief_map: bool = param(
+        False,
+        "the network also reads the onboard filter's posterior itself: its weight in each cell of a log-polar "
+        "grid centred on the drone and aligned with the world (belief.polar_map); needs belief_particles > 0",
+        relative(lambda v, c: not v or c.belief_particles > 0, lambda c: "false without belief_particles"),
+    )
     history_length: int = param(4, "H: previous signals and actions in the observation", at_least(1))
     depth_azimuths: int = param(16, "A: azimuths of the depth ring", at_least(1))
     depth_elevations: int = param(1, "E: elevations of the depth ring", at_least(1))

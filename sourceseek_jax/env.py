@@ -135,14 +135,17 @@ class SourceSeekEnv:
         depth = cast_rays(
             pos, self.ray_directions, forest, self.config.depth_max_range_m, half_width, min_pool=mode == "minpool"
         )
-        if belief is None:
-            summary = jnp.zeros(0)
-        else:
+        summary, belief_map = jnp.zeros(0), jnp.zeros(0)
+        if belief is not None:
             summary = [belief_lib.mean(belief) - pos[:2], belief_lib.spread(belief)]
             if self.config.belief_steering:
                 summary.append(belief_lib.probe_gains(belief, pos[:2], pos[2], self.sensor_model))
             summary = jnp.concatenate(summary)
-        readings = observation.Readings(pos, velocity, signal, signal_history, action_history, depth, summary, arena)
+            if self.config.belief_map:
+                belief_map = belief_lib.polar_map(belief, pos[:2])
+        readings = observation.Readings(
+            pos, velocity, signal, signal_history, action_history, depth, summary, arena, belief_map
+        )
         return observation.observe(self.config, readings)
 
     def _sample_positions(self, key, arena_size_m):

@@ -27,6 +27,7 @@ import jax.numpy as jnp
 
 from sourceseek_jax import steering
 from sourceseek_jax.actions import HORIZONTAL, NUM_ACTIONS
+from sourceseek_jax.belief import MAP_CELLS
 from sourceseek_jax.config import EnvConfig
 
 
@@ -42,6 +43,7 @@ class Readings(NamedTuple):
     belief: jax.Array  # (4,) the onboard filter's offset to the source estimate and its spread, m, then
     # with belief_steering its probe_gains (4,); (0,) when off
     arena_size_m: jax.Array  # () side of the search area, m
+    belief_map: jax.Array  # (belief.MAP_CELLS,) the filter's weight per cell of belief.polar_map; (0,) when off
 
 
 @dataclasses.dataclass(frozen=True)
@@ -169,6 +171,17 @@ TERMS: tuple[Term, ...] = (
         "also reads the free horizontal action that weighs that against closing the offset",
         "4, 8 or 0",
         encode=_encode_belief,
+    ),
+    Term(
+        "belief_map",
+        lambda cfg: MAP_CELLS if cfg.belief_map else 0,
+        lambda r, cfg: r.belief_map,
+        "the onboard filter's weight in each cell of a log-polar grid centred on the drone, aligned with "
+        "the world: 8 sectors of 45 degrees from +x, each of 6 rings out to 4, 8, 16, 32, 64 m and beyond; "
+        "with `belief_map`",
+        "48 or 0",
+        # The square root lifts the small masses that say where the filter is not yet sure.
+        encode=lambda parts, cfg: jnp.sqrt(jnp.maximum(parts["belief_map"], 0.0)),
     ),
     Term(
         "depth",

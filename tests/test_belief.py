@@ -210,3 +210,48 @@ def test_a_drone_flown_outside_its_task_keeps_the_filter_it_was_built_with():
     assert built.attenuation == 0.6
     told = SourceSeekEnv(world).sensor_model  # a drone built for the pinned world itself
     assert told.noise_std == pytest.approx(belief_lib.NOISE_FLOOR) and told.attenuation == 1.0
+
+
+def test_polar_map_puts_each_hypothesis_in_its_cell_by_hand():
+    rings = len(belief_lib.MAP_RING_EDGES_M)  # edges 4, 8, 16, 32, 64 m and beyond
+    drone = jnp.array([5.0, 5.0])
+    points = [(0.5, 5.0), (5.0, 15.0), (-95.0, 5.0), (14.0, 1.1)]
+    cells = np.asarray(belief_lib.polar_map(_belief_at(points, [0.4, 0.3, 0.2, 0.1]), drone))
+    assert cells.shape == (belief_lib.MAP_CELLS,) == (48,)
+    expected = np.zeros(48)
+    expected[4 * rings + 1] = 0.4  # 4.5 m along -x: sector 4 (centred on 180 degrees), ring 1 (4-8 m)
+    expected[2 * rings + 2] = 0.3  # 10 m along +y: sector 2 (90 degrees), ring 2 (8-16 m)
+    expected[4 * rings + 5] = 0.2  # 100 m along -x: the last ring, beyond 64 m
+    expected[7 * rings + 2] = 0.1  # (9, -3.9): 9.8 m at -23.4 degrees, past sector 0's edge at -22.5
+    np.testing.assert_allclose(cells, expected, atol=1e-6)
+
+
+# Whole metres: sums of them are exact in float32, and no whole point lies on a sector's edge.
+_POINT = st.tuples(st.integers(-80, 80), st.integers(-80, 80)).filter(lambda p: p != (0, 0))
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(_POINT, min_size=1, max_size=20), st.tuples(st.integers(-50, 50), st.integers(-50, 50)))
+def test_polar_map_sums_to_one_moves_with_the_drone_and_turns_with_the_world(points, shift):
+    pts = np.asarray(points, np.float32)
+    cells = np.asarray(belief_lib.polar_map(_belief_at(pts), jnp.zeros(2)))
+    assert cells.sum() == pytest.approx(1.0, abs=1e-5) and np.all(cells >= 0)
+    moved = _belief_at(pts + np.asarray(shift, np.float32))
+    np.testing.assert_allclose(belief_lib.polar_map(moved, jnp.asarray(shift, jnp.float32)), cells, atol=1e-5)
+    # A quarter turn of the world is two sectors of the map.
+    turned = _belief_at(np.stack([-pts[:, 1], pts[:, 0]], axis=1))
+    rings = len(belief_lib.MAP_RING_EDGES_M)
+    expected = np.roll(cells.reshape(belief_lib.MAP_SECTORS, rings), 2, axis=0).reshape(-1)
+    np.testing.assert_allclose(belief_lib.polar_map(turned, jnp.zeros(2)), expected, atol=1e-5)
+
+
+def test_the_belief_map_term_is_in_the_observation_only_when_asked():
+    base = EnvConfig(num_envs=2, num_trees=0, belief_particles=64)
+    assert "belief_map" not in {k for k, s in observation.layout(base).items() if s.stop > s.start}
+    with_map = EnvConfig(num_envs=2, num_trees=0, belief_particles=64, belief_map=True)
+    assert observation.layout(with_map)["belief_map"].stop - observation.layout(with_map)["belief_map"].start == 48
+    state = jax.jit(SourceSeekEnv(with_map).reset)(jax.random.key(0))
+    cells = state.obs[observation.layout(with_map)["belief_map"]]
+    assert float(cells.sum()) == pytest.approx(1.0, abs=1e-4)
+    with pytest.raises(ValueError, match="belief_map"):
+        EnvConfig(belief_map=True)

@@ -78,7 +78,7 @@ def test_every_term_has_its_documented_size():
 @pytest.mark.parametrize("term", observation.TERMS, ids=lambda t: t.name)
 def test_each_term_reaches_the_network(term):
     """Changing any one term's slice changes the network's input (every term on)."""
-    cfg = dataclasses.replace(CFG, observe_position=True, belief_particles=16)
+    cfg = dataclasses.replace(CFG, observe_position=True, belief_particles=16, belief_map=True)
     obs = jnp.full((observation.size(cfg),), 0.5)
     bumped = obs.at[observation.layout(cfg)[term.name]].set(0.25)
     a = observation.network_inputs(cfg, obs)
