@@ -41,7 +41,13 @@ from sourceseek_jax.agents.dqn.train import make_train
 assert baseline_policies(env.config) and make_train
 print("wheel: one step of 2 worlds from", ss.__path__[0], "and the learner and searchers import")
 PY
-"$WORK/venv/bin/sourceseek-train" --help | grep -q -- "--num-envs"
-"$WORK/venv/bin/sourceseek-evaluate" --help | grep -q -- "--run"
-"$WORK/venv/bin/sourceseek-render" --help | grep -q -- "--policy"
-echo "wheel: sourceseek-train, sourceseek-evaluate and sourceseek-render --help work"
+# Each --help is read into a file first (grep -q on a pipe would stop early; see above).
+for command in sourceseek-train sourceseek-evaluate sourceseek-render; do
+  "$WORK/venv/bin/$command" --help > "$WORK/help"
+  # The usage line names the command the user ran, not train.py or python -m ...
+  grep -q "^usage: $command " "$WORK/help" || { echo "check_wheel: $command --help: $(head -1 "$WORK/help")" >&2; exit 1; }
+done
+"$WORK/venv/bin/sourceseek-train" --help > "$WORK/help" && grep -q -- "--num-envs" "$WORK/help"
+"$WORK/venv/bin/sourceseek-evaluate" --help > "$WORK/help" && grep -q -- "--worlds" "$WORK/help"
+"$WORK/venv/bin/sourceseek-render" --help > "$WORK/help" && grep -q -- "--policies" "$WORK/help"
+echo "wheel: sourceseek-train, sourceseek-evaluate and sourceseek-render --help work and name themselves"
