@@ -193,3 +193,40 @@ class _captured_stderr:
 def test_a_scene_path_with_a_newline_is_named_on_one_line():
     message = _rejected(["--scene-path=a\nb"])  # found by the property test above
     assert message is not None and "\n" not in message and "a\\nb" in message, message
+
+
+def test_usage_lines_and_hints_name_the_command_the_user_ran(monkeypatch):
+    from sourceseek_jax.config import default_config
+
+    monkeypatch.setattr(sys, "argv", ["/venv/bin/sourceseek-train", "--help"])
+    assert cli.spelled("sourceseek-train") == "sourceseek-train"
+    assert cli.spelled("sourceseek-render", like="sourceseek-train") == "sourceseek-render"
+    monkeypatch.setattr(sys, "argv", ["train.py"])
+    assert cli.spelled("sourceseek-train") == "python train.py"
+    assert cli.spelled("sourceseek-evaluate", like="python train.py") == "python -m sourceseek_jax.evaluate"
+    usage = cli.build_parser(default_config(), prog="sourceseek-train").format_usage()
+    assert usage.startswith("usage: sourceseek-train ")
+
+
+def test_preset_help_lists_every_preset_in_one_line_each():
+    from sourceseek_jax.config import PRESETS, default_config
+
+    text = cli.build_parser(default_config()).format_help()
+    listed = text[text.index("presets (--preset):") :].splitlines()[1:]
+    assert [line.split()[0] for line in listed] == sorted(PRESETS)
+
+
+def test_run_is_the_flag_of_an_existing_run_and_resume_its_older_spelling():
+    _, args = cli.parse_args(["--run", "runs/a"])
+    _, old = cli.parse_args(["--resume", "runs/a"])
+    assert args.resume == old.resume == "runs/a"
+
+
+def test_evaluate_and_render_world_flags_say_the_runs_own_value_is_used():
+    from sourceseek_jax import evaluate, render
+
+    for module in (evaluate, render):
+        text = " ".join(module.build_parser().format_help().split())
+        assert "--signal-noise-std" in text and "(default: the run's own value)" in text
+        assert "(default: 0.0)" not in text.split("--signal-noise-std", 1)[1][:300]
+        assert "--policies" in text and "--no-progress" in text

@@ -67,7 +67,7 @@ def test_run_directory_contents(tiny_run):
     assert runs.load_run(tiny_run, best=True).epoch == best_epoch
 
 
-def test_interrupted_and_resumed_run_matches_bit_for_bit(tiny_run, tmp_path):
+def test_interrupted_and_resumed_run_matches_bit_for_bit(tiny_run, tmp_path, capsys):
     config, args = cli.parse_args(TINY_RUN_ARGV + ["--runs-dir", str(tmp_path), "--run-name", "cut"])
     run_dir = runs.prepare_run_dir(config, args)
     mesh = launch.device_mesh(config, None)  # the devices launch.main picks
@@ -77,7 +77,12 @@ def test_interrupted_and_resumed_run_matches_bit_for_bit(tiny_run, tmp_path):
     # Metrics written after the last checkpoint (as after a kill -9) are dropped on resume.
     with (run_dir / "metrics.jsonl").open("a") as f:
         f.write(json.dumps({"epoch": 2, "stale": True}) + "\n")
+    capsys.readouterr()
     assert launch.main(["--resume", str(run_dir), "--no-progress"]) == 0
+    # The end of the run says how to evaluate it and how to watch it, as the user ran the command.
+    done = capsys.readouterr().out.strip().splitlines()[-1]
+    assert f"python -m sourceseek_jax.evaluate --run {run_dir}" in done
+    assert f"python -m sourceseek_jax.render --run {run_dir}" in done
     (e1, a), (e2, b) = _final_state(tiny_run), _final_state(run_dir)
     assert e1 == e2 == 4
     assert trees_equal(a.train.params, b.train.params)
