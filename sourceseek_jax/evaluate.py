@@ -230,6 +230,12 @@ def world_set(args, task: EnvConfig) -> dict:
     return WORLD_SETS[args.worlds](task) if getattr(args, "worlds", None) else {}
 
 
+def requested_worlds(args, task: EnvConfig) -> dict:
+    """The world fields the command pins in ``task``'s worlds: ``--worlds``' set, then the world flags given,
+    which win."""
+    return {**world_set(args, task), **world_overrides(args)}
+
+
 def pinned_worlds(task: EnvConfig, overrides: dict) -> tuple[EnvConfig, dict]:
     """``task``'s worlds with ``overrides`` applied, and the overrides in full.
 
@@ -292,7 +298,7 @@ def load_checked_run(args):
     if args.checkpoint == "best" and not (run_dir / BEST).is_dir():
         raise UsageError(f"--checkpoint best: {run_dir} has no {BEST}/ (it never validated: --eval-every 0)")
     run = load_run(run_dir, best=args.checkpoint == "best")
-    return (run, *pinned_worlds(run.config.env, {**world_set(args, run.config.env), **world_overrides(args)}))
+    return (run, *pinned_worlds(run.config.env, requested_worlds(args, run.config.env)))
 
 
 def build_parser(prog: str = "python -m sourceseek_jax.evaluate"):
@@ -340,8 +346,8 @@ def main(argv=None, prog: str = "python -m sourceseek_jax.evaluate") -> int:
             field, values = SWEEPS[args.sweep]
             if field in given:
                 raise UsageError(f"--sweep {args.sweep} varies --{field.replace('_', '-')}; do not also pin it")
-            named = world_set(args, run.config.env)
-            sweep_configs = {v: _replaced(run.config.env, {**named, **given, field: v}, args.sweep) for v in values}
+            requested = requested_worlds(args, run.config.env)
+            sweep_configs = {v: _replaced(run.config.env, {**requested, field: v}, args.sweep) for v in values}
     except (UsageError, ValueError, CheckpointError) as err:
         return report(PROG, err)
 

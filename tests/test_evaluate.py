@@ -229,9 +229,7 @@ def test_the_hardest_corner_is_every_range_at_its_hard_end():
         "arena_size_m": 100.0,
     }
     args = evaluate.build_parser().parse_args(["--run", "r", "--worlds", "hardest", "--signal-noise-std", "0.1"])
-    worlds, overrides = evaluate.pinned_worlds(
-        task, {**evaluate.world_set(args, task), **evaluate.world_overrides(args)}
-    )
+    worlds, overrides = evaluate.pinned_worlds(task, evaluate.requested_worlds(args, task))
     assert worlds.signal_noise_std == (0.1, 0.1)  # a flag given too wins
     assert worlds.los_attenuation == (0.6, 0.6) and worlds.arena_size_m == (100.0, 100.0)
     assert worlds.num_trees == task.num_trees  # the largest arena keeps every trunk
