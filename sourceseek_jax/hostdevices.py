@@ -63,12 +63,14 @@ def xla_flags(num_devices: int) -> str:
     return f"{_COUNT_FLAG}={num_devices} --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 
 
-#: XLA options the training epoch and its validation compile with on CPU: the CPU
-#: fusion emitters off and LLVM at -O1.  Measured with the default preset (512 worlds,
-#: 2 host devices): the epoch compiled in 12.2 s instead of 18.0 s and ran as fast
-#: (2.1 s an epoch either way).  Float results follow these options, as they follow
-#: the instruction set.
-CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False, "xla_backend_optimization_level": 1}
+#: XLA options the training epoch and its validation compile with on CPU: LLVM at -O1,
+#: with XLA's CPU fusion emitters on.  Measured with the default preset (512 worlds,
+#: 2 host devices, AMD EPYC with AVX2): -O1 compiled the epoch in 28.5 s against 38.6 s
+#: at XLA's default level and ran as fast (36-38 ms an iteration); the emitters off,
+#: which had compiled the ideal preset's epoch faster, made the default preset's
+#: iterations 1.6x dearer (59.9 ms) for no shorter compile (29.8 s).  Float results
+#: follow these options, as they follow the instruction set.
+CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": True, "xla_backend_optimization_level": 1}
 
 
 def compiler_options() -> dict:
