@@ -83,6 +83,11 @@ def sensor_log_likelihood(log_signal: jax.Array, predicted: jax.Array, noise_std
 def systematic_resample(key: jax.Array, log_weights: jax.Array, count: int | None = None) -> jax.Array:
     """Indices of ``count`` (default N) particles drawn in proportion to their weights, with one
     uniform offset (low variance)."""
+    return resample_at(jax.random.uniform(key, ()), log_weights, count)
+
+
+def resample_at(offset: jax.Array, log_weights: jax.Array, count: int | None = None) -> jax.Array:
+    """``systematic_resample`` with its uniform ``offset`` in [0, 1) given."""
     n = log_weights.shape[0]
     count = count or n
     cumulative = jnp.cumsum(jax.nn.softmax(log_weights))
@@ -90,7 +95,7 @@ def systematic_resample(key: jax.Array, log_weights: jax.Array, count: int | Non
     # of cumulative weights below it.  Those below point j are the i with j > count C_i - u, so one
     # histogram of floor(count C_i - u) + 1 and its running sum give every index at once: under vmap a
     # scatter and a cumsum are a third of the time of a search's gathers.
-    first_point_above = jnp.floor(count * cumulative - jax.random.uniform(key, ())).astype(jnp.int32) + 1
+    first_point_above = jnp.floor(count * cumulative - offset).astype(jnp.int32) + 1
     below = jnp.cumsum(jnp.zeros(count + 1, jnp.int32).at[jnp.clip(first_point_above, 0, count)].add(1))[:count]
     return jnp.minimum(below, n - 1)
 
@@ -219,9 +224,19 @@ def update(
     return jax.tree.map(lambda a, b: jnp.where(belief.count == 0, a, b), first, later)
 
 
-def _keys(key: jax.Array):
-    """The draws of one reading: (seed, walk, resample, jitter)."""
-    return jax.random.split(key, 4)
+#: Uniform draws per particle that ``_seeded`` reads: dimmed or not, by how much, the ring's angle,
+#: the walking heading and the step; it reads one normal draw too (the reading's noise).
+SEED_UNIFORMS = 5
+
+
+def _draws(key: jax.Array, normals: int, uniforms: int) -> tuple[jax.Array, jax.Array]:
+    """All of one reading's random numbers, (normals,) standard normal and (uniforms,) uniform in [0, 1).
+
+    Two draws, not one per quantity: on CPU each draw is a loop of its own, whose
+    overhead (at every step, and in the compile) outweighed its arithmetic.
+    """
+    k_normal, k_uniform = jax.random.split(key)
+    return jax.random.normal(k_normal, (normals,)), jax.random.uniform(k_uniform, (uniforms,))
 
 
 def seed(
@@ -234,7 +249,8 @@ def seed(
     and a speed from the task's range.
     """
     log_signal = jnp.log(jnp.maximum(signal, 1e-9))
-    particles, heading, step = _seeded(_keys(key)[0], log_signal, pos, altitude, num_particles, model)
+    normal, uniform = _draws(key, num_particles, SEED_UNIFORMS * num_particles)
+    particles, heading, step = _seeded(normal, uniform.reshape(SEED_UNIFORMS, -1), log_signal, pos, altitude, model)
     log_weights = jnp.full(num_particles, -jnp.log(num_particles))
     return Belief(particles, log_weights, jnp.ones((), jnp.int32), heading, step)
 
@@ -266,7 +282,10 @@ def advance(
     cfg = model.config
     n = belief.particles.shape[0]
     bandwidth = n ** (-1 / 6)
-    k_reseed, k_walk, k_resample, k_jitter = _keys(key)
+    fresh = round(n * RESEED_SHARE)
+    # Rows of ``normal``: the turn of each walk, the jitter along x and y, the spread of the steps.
+    normal, uniform = _draws(key, 4 * n + fresh, 1 + SEED_UNIFORMS * fresh)
+    turn, jitter_xy, step_spread, ring_noise = normal[:n], normal[n : 3 * n], normal[3 * n : 4 * n], normal[4 * n :]
     log_signal = jnp.log(jnp.maximum(signal, 1e-9))
 
     particles, heading, step = belief.particles, belief.heading, belief.step
@@ -275,7 +294,7 @@ def advance(
     walks = model.step_m[1] > 0
     if walks:
         # Each hypothesis walks as the source does: turning a little each step, at its own speed.
-        heading = heading + cfg.source_turn_std_rad * jax.random.normal(k_walk, heading.shape)
+        heading = heading + cfg.source_turn_std_rad * turn
         particles = particles + step[:, None] * jnp.stack([jnp.cos(heading), jnp.sin(heading)], axis=-1)
         if bound is not None:
             outside = jnp.any(jnp.abs(particles) > bound, axis=-1)
@@ -291,42 +310,40 @@ def advance(
     centre = weights @ particles
     std = jnp.sqrt(weights @ (particles - centre) ** 2)  # (2,)
     resample = 1.0 / jnp.sum(weights**2) < n / 2
-    fresh = round(n * RESEED_SHARE)
-    picked = systematic_resample(k_resample, log_weights, n - fresh)
-    jitter = jnp.clip(bandwidth * std, 0.02, MOST_JITTER_M) * jax.random.normal(k_jitter, particles.shape)
+    picked = resample_at(uniform[0], log_weights, n - fresh)
+    jitter = jnp.clip(bandwidth * std, 0.02, MOST_JITTER_M) * jitter_xy.reshape(n, 2)
     # One gather of every per-particle quantity: under vmap each gather is a loop of its own.
     kept = jnp.concatenate([particles, heading[:, None], step[:, None]], axis=-1)[picked]
     if fresh:
-        ring, ring_heading, ring_step = _seeded(k_reseed, log_signal, pos, altitude, fresh, model)
+        ring_uniform = uniform[1:].reshape(SEED_UNIFORMS, fresh)
+        ring, ring_heading, ring_step = _seeded(ring_noise, ring_uniform, log_signal, pos, altitude, model)
         kept = jnp.concatenate([kept, jnp.concatenate([ring, ring_heading[:, None], ring_step[:, None]], -1)])
     drawn = kept[:, :2] + jitter
     particles = jnp.where(resample, drawn if bound is None else jnp.clip(drawn, -bound, bound), particles)
     heading = jnp.where(resample, kept[:, 2], heading)
     if walks:
         lo, hi = model.step_m
-        spread_step = 0.02 * (hi - lo) * jax.random.normal(jax.random.fold_in(k_jitter, 1), step.shape)
+        spread_step = 0.02 * (hi - lo) * step_spread
         step = jnp.where(resample, jnp.clip(kept[:, 3] + spread_step, lo, hi), step)
     log_weights = jnp.where(resample, -jnp.log(n), log_weights)
     return Belief(particles, log_weights, belief.count + 1, heading, step)
 
 
-def _seeded(key, log_signal, pos, altitude, n: int, model: SensorModel):
+def _seeded(normal, uniform, log_signal, pos, altitude, model: SensorModel):
     """(n, 2) particles on the ring of ranges one reading allows, with walking headings and steps (n,) each
-    (zeros for a standing source: its hypotheses do not walk)."""
+    (zeros for a standing source: its hypotheses do not walk), from ``normal`` (n,) and ``uniform``
+    (``SEED_UNIFORMS``, n) draws; the ring reads the same draws whether the source walks or not."""
     cfg = model.config
-    k_noise, k_dim, k_which, k_angle = jax.random.split(key, 4)
-    # Folded in, so the ring is the one a filter of a standing source draws.
-    k_heading, k_step = jax.random.split(jax.random.fold_in(key, 1))
-    clean = log_signal - model.noise_std * jax.random.normal(k_noise, (n,))
+    n = normal.shape[0]
+    which, dim, angle, heading, step = uniform
+    clean = log_signal - model.noise_std * normal
     if model.attenuation < 1.0:
         span = MOST_OCCLUDERS * -math.log(model.attenuation)
-        dimmed = jax.random.bernoulli(k_which, OCCLUDED_SHARE, (n,))
-        clean = clean + dimmed * span * jax.random.uniform(k_dim, (n,))
+        clean = clean + (which < OCCLUDED_SHARE) * span * dim
     radius = horizontal_range(signal_range(jnp.exp(clean), cfg), altitude, cfg)
-    angle = jax.random.uniform(k_angle, (n,), maxval=2 * jnp.pi)
+    angle = 2 * jnp.pi * angle
     ring = pos + radius[:, None] * jnp.stack([jnp.cos(angle), jnp.sin(angle)], axis=-1)
-    heading = jax.random.uniform(k_heading, (n,), maxval=2 * jnp.pi)
     if not model.step_m[1] > 0:
         return ring, jnp.zeros(n), jnp.zeros(n)
-    step = jax.random.uniform(k_step, (n,), minval=model.step_m[0], maxval=model.step_m[1])
-    return ring, heading, step
+    lo, hi = model.step_m
+    return ring, 2 * jnp.pi * heading, lo + (hi - lo) * step
