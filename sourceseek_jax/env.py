@@ -20,7 +20,7 @@ from sourceseek_jax import reward as reward_lib
 from sourceseek_jax.actions import DIRECTIONS, NUM_ACTIONS
 from sourceseek_jax.config import EnvConfig, spawn_bound
 from sourceseek_jax.forest import Forest, cast_rays, ray_directions, sample_forest, trunk_collision
-from sourceseek_jax.physics import Quadrotor, mjx
+from sourceseek_jax.physics import STATE_FIELDS, Quadrotor, mjx
 from sourceseek_jax.sensing import heat_signal
 
 #: Candidate source positions drawn per reset; the first far enough from the start is used.
@@ -287,7 +287,7 @@ class SourceSeekEnv:
             "start_distance_m": jnp.linalg.norm(state.start_pos - state.source_pos),
         }
         return state.replace(
-            data=jax.tree.map(lambda new, old: jnp.where(finite, new, old), data, state.data),
+            data=data.replace(**{f: jnp.where(finite, getattr(data, f), getattr(state.data, f)) for f in STATE_FIELDS}),
             source_pos=source_pos,
             source_heading=source_heading,
             belief=belief,

@@ -27,6 +27,8 @@ with contextlib.redirect_stdout(io.StringIO()):
     from mujoco import mjx
 
 GRAVITY_MPS2 = 9.81
+#: The fields of ``mjx.Data`` that carry the quadrotor's state from one physics step to the next.
+STATE_FIELDS = ("qpos", "qvel", "ctrl", "time")
 _SPEED_FLAGS = (
     mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_CONSTRAINT | mujoco.mjtDisableBit.mjDSBL_EULERDAMP
 )
@@ -192,11 +194,20 @@ class Quadrotor:
         return self._template.replace(qpos=qpos, qvel=jnp.zeros(6), ctrl=jnp.zeros(4))
 
     def control_step(self, data: mjx.Data, velocity_setpoint: jax.Array) -> mjx.Data:
-        """Holds a velocity set-point for one control period."""
+        """Holds a velocity set-point for one control period.
 
-        def physics_step(data, _):
-            ctrl = rotor_thrusts(self.params, data.qpos, data.qvel, velocity_setpoint)
-            return mjx.step(self.mjx_model, data.replace(ctrl=ctrl)), None
+        Only ``STATE_FIELDS`` change: every ``mjx.step`` recomputes the rest of
+        ``data`` from them (contacts and constraints are off, no actuator has
+        dynamics), so the physics loop carries those few arrays, not the whole
+        ``mjx.Data``, and the other fields keep ``data``'s values.
+        """
 
-        data, _ = jax.lax.scan(physics_step, data, None, length=self.config.substeps)
-        return data
+        def physics_step(carried, _):
+            qpos, qvel, _, time = carried
+            ctrl = rotor_thrusts(self.params, qpos, qvel, velocity_setpoint)
+            stepped = mjx.step(self.mjx_model, data.replace(qpos=qpos, qvel=qvel, ctrl=ctrl, time=time))
+            return tuple(getattr(stepped, f) for f in STATE_FIELDS), None
+
+        start = tuple(getattr(data, f) for f in STATE_FIELDS)
+        carried, _ = jax.lax.scan(physics_step, start, None, length=self.config.substeps)
+        return data.replace(**dict(zip(STATE_FIELDS, carried)))
