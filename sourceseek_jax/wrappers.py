@@ -29,13 +29,13 @@ class AutoResetVecEnv:
     which still describe the step that ended (``metrics`` carries the ended
     episode's return, length and path).
 
-    Few worlds finish in any one step, so only up to ``reset_budget`` resets are
-    computed and scattered into place; a step where more worlds finish resets
-    all of them the plain way.  Both paths give identical states.
+    Few worlds finish in any one step, so resets are computed ``reset_budget``
+    worlds at a time and scattered into place, as many rounds as the finished
+    worlds need (none in a step where no world finished).
 
     Args:
       env: the single-world env.
-      reset_budget: resets computed on the fast path per device; default 1/16
+      reset_budget: resets computed per round on each device; default 1/16
         of the worlds a device holds.
       mesh: devices whose ``WORLDS`` axis splits the worlds; None steps them
         wherever they are.
@@ -67,22 +67,17 @@ class AutoResetVecEnv:
         n = done.shape[0]
         budget = min(self.reset_budget, n)
 
-        def reset_all(stepped):
-            fresh = jax.vmap(self.env.reset)(stepped.key)
-
-            def pick(new, old):
-                mask = done.reshape(done.shape + (1,) * (new.ndim - 1))
-                return jnp.where(mask, new, old)
-
-            return jax.tree.map(pick, fresh, stepped)
-
-        def reset_few(stepped):
-            # Indices of the finished worlds; unused slots point past the end and are dropped.
-            idx = jnp.nonzero(done, size=budget, fill_value=n)[0]
+        def reset_next(carry):
+            # Up to ``budget`` of the worlds still to reset; unused slots point past the end and are dropped.
+            states, pending = carry
+            idx = jnp.nonzero(pending, size=budget, fill_value=n)[0]
             fresh = jax.vmap(self.env.reset)(stepped.key[jnp.minimum(idx, n - 1)])
-            return jax.tree.map(lambda old, new: old.at[idx].set(new, mode="drop"), stepped, fresh)
+            states = jax.tree.map(lambda old, new: old.at[idx].set(new, mode="drop"), states, fresh)
+            return states, pending.at[idx].set(False, mode="drop")
 
-        merged = jax.lax.cond(jnp.sum(done) <= budget, reset_few, reset_all, stepped)
+        # One reset program of ``budget`` worlds, run as often as the finished worlds need (most
+        # steps once): a second program for the rare step where more finish cost a compile of its own.
+        merged, _ = jax.lax.while_loop(lambda carry: jnp.any(carry[1]), reset_next, (stepped, done))
         return merged.replace(
             reward=stepped.reward,
             terminated=stepped.terminated,

@@ -65,8 +65,8 @@ def test_auto_reset_gives_new_forest_and_keeps_final_obs(worlds):
     np.testing.assert_array_equal(after.final_obs[1], after.obs[1])
 
 
-def test_fast_and_plain_reset_paths_agree(env, worlds):
-    few, reset, step_few = worlds  # resets up to 64 / 16 = 4 worlds a step the fast way
+def test_resets_in_rounds_agree_with_one_round(env, worlds):
+    few, reset, step_few = worlds  # resets 64 / 16 = 4 worlds a round
     every = AutoResetVecEnv(env, reset_budget=64)
     step_every = jax.jit(every.step)
 
@@ -80,6 +80,6 @@ def test_fast_and_plain_reset_paths_agree(env, worlds):
         return states, np.array(done)
 
     (a, done_a), (b, _) = rollout(step_few), rollout(step_every)
-    assert few.reset_budget == 4 and done_a.max() > 4 and done_a.min() <= 4  # both paths were taken
+    assert few.reset_budget == 4 and done_a.max() > 4 and done_a.min() <= 4  # one round and several were taken
     chex.assert_trees_all_equal(jax.random.key_data(a.key), jax.random.key_data(b.key))
     chex.assert_trees_all_equal(a.replace(key=None), b.replace(key=None))
