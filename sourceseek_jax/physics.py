@@ -210,4 +210,4 @@ class Quadrotor:
 
         start = tuple(getattr(data, f) for f in STATE_FIELDS)
         carried, _ = jax.lax.scan(physics_step, start, None, length=self.config.substeps)
-        return data.replace(**dict(zip(STATE_FIELDS, carried)))
+        return data.replace(**dict(zip(STATE_FIELDS, carried, strict=True)))
