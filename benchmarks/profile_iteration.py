@@ -1,6 +1,6 @@
 """Where a training iteration's time goes: each stage jitted alone at the training shapes.
 
-Reproduce: ``python benchmarks/profile_iteration.py [--preset default] [--repeats 20]``.
+Reproduce: ``python benchmarks/profile_iteration.py [--preset default] [--repeats 20] [--against REV]``.
 
 One iteration of the scanned loop steps every world once (act, the env step,
 the replay add) and then makes ``updates_per_iteration`` gradient updates
@@ -24,6 +24,13 @@ alone) and the iteration inside a scanned epoch (``run_epoch``'s time over
 its iterations), so what the stages miss (fusion across stages, copies,
 the scan) shows as the difference.  XLA:CPU pays per operation, so a
 stage's time alone can exceed its share inside the fused program.
+
+Last, the training epoch as ``train.py`` runs it (one host device per core,
+``Trainer.compile_epoch`` with the training's compiler options): its cold
+compile and its milliseconds per iteration.  With ``--against REV`` the same
+measurement runs on the package of git revision REV (checked out in a
+temporary worktree) in the same run, the two alternating, each process's
+best kept, and the ratios printed: the side-by-side figure of a speed-up.
 """
 
 from __future__ import annotations
@@ -31,7 +38,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import sys
+import tempfile
 import time
 
 import jax
@@ -39,7 +48,7 @@ import jax.numpy as jnp
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _common import best_of, command_line, machine_line  # noqa: E402
+from _common import best_of, command_line, machine_line, run_with_devices  # noqa: E402
 
 from sourceseek_jax import belief as belief_lib  # noqa: E402
 from sourceseek_jax import replay as replay_lib  # noqa: E402
@@ -143,15 +152,9 @@ def stages(config, trainer, carry) -> dict:
     return out
 
 
-def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--preset", choices=sorted(PRESETS), default="default", help="the config (default: default)")
-    parser.add_argument("--repeats", type=int, default=20, help="timed calls of each stage; the best is kept")
-    parser.add_argument("--warm-steps", type=int, default=20, help="env steps taken before timing (default: 20)")
-    args = parser.parse_args(argv)
-
-    print(command_line())
-    print(machine_line())
+def profile_stages(args) -> dict:
+    """Each stage's time, the whole env step, the whole iteration and the iteration in a scanned epoch,
+    printed; their record."""
     config = PRESETS[args.preset]()
     trainer = make_train(config)
     carry = jax.jit(trainer.init)(trainer.root_key())
@@ -190,9 +193,7 @@ def main(argv=None):
     print(f"{'whole iteration':<22}{iteration_ms:>9.2f}   ({iteration_ms / total:.2f}x the sum of the stages)")
     print(f"{'iteration in an epoch':<22}{epoch_ms:>9.2f}   (run_epoch / {config.train.iterations_per_epoch}, "
           f"compiled in {compile_s:.1f} s)")  # fmt: skip
-    record = {
-        "benchmark": "profile_iteration",
-        "preset": args.preset,
+    return {
         "num_envs": config.env.num_envs,
         "stages_ms": {k: round(v, 3) for k, v in counted.items()},
         "sum_of_stages_ms": round(total, 3),
@@ -201,6 +202,123 @@ def main(argv=None):
         "iteration_in_epoch_ms": round(epoch_ms, 3),
         "epoch_compile_s": round(compile_s, 2),
     }
+
+
+def measure_epoch(preset: str, epochs: int) -> dict:
+    """The training epoch as ``train.py`` compiles and runs it, in this process (its devices already set).
+
+    Uses only what every revision since the epoch had ``compile_epoch`` has, so ``--against`` can run it
+    on an older package.
+    """
+    from sourceseek_jax.hostdevices import cpu_cores
+    from sourceseek_jax.sharding import make_mesh
+
+    config = PRESETS[preset]()
+    devices = len(jax.devices())
+    trainer = make_train(config, make_mesh(devices) if devices > 1 else None)
+    carry = trainer.init_placed(trainer.root_key())
+    late = carry.replace(iteration=jnp.int32(config.train.learning_starts + 1))  # past learning_starts: it learns
+    started = time.perf_counter()
+    epoch = trainer.compile_epoch(late)
+    compile_s = time.perf_counter() - started
+    carry, _ = epoch(late)
+    best = float("inf")
+    for _ in range(epochs):
+        started = time.perf_counter()
+        carry, metrics = epoch(carry)
+        jax.block_until_ready(metrics)
+        best = min(best, time.perf_counter() - started)
+    import sourceseek_jax
+
+    return {
+        "package": os.path.dirname(sourceseek_jax.__file__),
+        "devices": devices,
+        "cores": cpu_cores(),
+        "compile_s": round(compile_s, 2),
+        "iteration_ms": round(1e3 * best / config.train.iterations_per_epoch, 3),
+    }
+
+
+def epoch_point(preset: str, epochs: int, checkout: str | None = None) -> dict:
+    """``measure_epoch`` in a fresh process with one host device per core, on ``checkout``'s package
+    (None: this one)."""
+    from sourceseek_jax.hostdevices import cpu_cores
+
+    args = ["--epoch-point", preset, str(epochs)]
+    if checkout is None:
+        return run_with_devices(__file__, args, cpu_cores())
+    env = {**os.environ, "PYTHONPATH": os.path.abspath(checkout)}
+    env.pop("XLA_FLAGS", None)
+    from sourceseek_jax.hostdevices import xla_flags
+
+    if cpu_cores() > 1:
+        env["XLA_FLAGS"] = xla_flags(cpu_cores())
+    out = subprocess.run(
+        [sys.executable, os.path.abspath(__file__), *args], env=env, check=True, capture_output=True, text=True
+    )
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def compare_epochs(preset: str, against: str, rounds: int, epochs: int) -> dict:
+    """This package's training epoch beside revision ``against``'s, ``rounds`` alternating processes each."""
+    root = subprocess.run(
+        ["git", "rev-parse", "--show-toplevel"], cwd=os.path.dirname(os.path.abspath(__file__)),
+        check=True, capture_output=True, text=True,
+    ).stdout.strip()  # fmt: skip
+    rev = subprocess.run(
+        ["git", "rev-parse", "--short", against], cwd=root, check=True, capture_output=True, text=True
+    ).stdout.strip()
+    with tempfile.TemporaryDirectory(prefix="profile-against-") as tmp:
+        tree = os.path.join(tmp, rev)
+        subprocess.run(["git", "worktree", "add", "--detach", tree, rev], cwd=root, check=True, capture_output=True)
+        try:
+            runs = {rev: [], "this tree": []}
+            for _ in range(rounds):
+                runs[rev].append(epoch_point(preset, epochs, tree))
+                runs["this tree"].append(epoch_point(preset, epochs))
+        finally:
+            subprocess.run(["git", "worktree", "remove", "--force", tree], cwd=root, capture_output=True)
+    best = {
+        name: {k: min(r[k] for r in points) for k in ("compile_s", "iteration_ms")} for name, points in runs.items()
+    }
+    return {"against": rev, "devices": runs[rev][0]["devices"], "best": best, "runs": runs}
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--preset", choices=sorted(PRESETS), default="default", help="the config (default: default)")
+    parser.add_argument("--repeats", type=int, default=20, help="timed calls of each stage; the best is kept")
+    parser.add_argument("--warm-steps", type=int, default=20, help="env steps taken before timing (default: 20)")
+    parser.add_argument("--against", metavar="REV", help="also time git revision REV's training epoch, side by side")
+    parser.add_argument("--epoch-only", action="store_true", help="skip the stages: time the training epoch alone")
+    parser.add_argument("--rounds", type=int, default=2, help="alternating processes per side with --against")
+    parser.add_argument("--epoch-point", nargs=2, help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.epoch_point:
+        print(json.dumps(measure_epoch(args.epoch_point[0], int(args.epoch_point[1]))))
+        return
+
+    print(command_line())
+    print(machine_line())
+    record = {"benchmark": "profile_iteration", "preset": args.preset}
+    if not args.epoch_only:
+        record.update(profile_stages(args))
+    if args.against:
+        side = compare_epochs(args.preset, args.against, args.rounds, epochs=3)
+        rev, best = side["against"], side["best"]
+        print(f"training epoch as train.py runs it ({side['devices']} host devices, the training's compiler options), "
+              f"best of {args.rounds} alternating processes each:")  # fmt: skip
+        print(f"{'':<22}{'ms/iteration':>14}{'compile s':>11}")
+        for name in (rev, "this tree"):
+            print(f"{name:<22}{best[name]['iteration_ms']:>14.2f}{best[name]['compile_s']:>11.1f}")
+        ratio = {k: best["this tree"][k] / best[rev][k] for k in ("iteration_ms", "compile_s")}
+        print(f"{'ratio':<22}{ratio['iteration_ms']:>14.2f}{ratio['compile_s']:>11.2f}")
+        record["against"] = {**side, "ratio": {k: round(v, 3) for k, v in ratio.items()}}
+    else:
+        point = epoch_point(args.preset, 3)
+        print(f"training epoch as train.py runs it ({point['devices']} host devices): "
+              f"{point['iteration_ms']:.2f} ms/iteration, compiled in {point['compile_s']:.1f} s")  # fmt: skip
+        record["training_epoch"] = point
     print(json.dumps(record))
 
 

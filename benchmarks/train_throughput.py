@@ -3,16 +3,17 @@
 Reproduce: ``python benchmarks/train_throughput.py [--num-envs 512 2048 8192] [--iterations 50]``.
 
 Measures, in this run on this machine, the ``ideal`` preset's scanned epoch
-(the task of #3's target; the ``default`` preset adds an onboard filter)
-(act, step every world, store, one gradient update per iteration) with a full
-replay, for each world count:
+(the task of #3's target) (act, step every world, store, one gradient update
+per iteration) with a full replay, for each world count:
 
 * on one XLA device (XLA's default on CPU, every core in one device), and
 * with the worlds sharded over one host device per core (``train.py``'s
   default), with the same epoch, acting and stepping only, as the reference
   of what the loop costs beyond collection;
 
-plus compile time and the replay's bytes per transition.  Each point runs in
+plus compile time and the replay's bytes per transition; and the ``default``
+preset's epoch (the realistic task, with the onboard filter) at the first
+world count, on one device and on one per core, beside the ideal task's.  Each point runs in
 its own process, because the host device count is fixed when JAX starts.
 Also measured in the same run: C MuJoCo's ``mujoco.rollout`` on the bare
 quadrotor with one thread per core, as env steps/s (physics steps / the
@@ -35,17 +36,17 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 TARGETS = {"train_1dev_512": 20000, "compile_s": 60}
 
 
-def measure(num_envs: int, iterations: int, learn: bool, devices: int, repeats: int = 3) -> dict:
-    """One point, in this process (JAX already configured for ``devices``)."""
+def measure(num_envs: int, iterations: int, learn: bool, devices: int, repeats: int = 3, preset: str = "ideal") -> dict:
+    """One point of ``preset``, in this process (JAX already configured for ``devices``)."""
     import jax
 
     from sourceseek_jax import observation
     from sourceseek_jax import replay as replay_lib
     from sourceseek_jax.agents.dqn.train import make_train
-    from sourceseek_jax.config import Config, ideal_config
+    from sourceseek_jax.config import PRESETS, Config
     from sourceseek_jax.sharding import make_mesh
 
-    base = ideal_config()
+    base = PRESETS[preset]()
     env = dataclasses.replace(base.env, num_envs=num_envs)
     train = dataclasses.replace(
         base.train, iterations_per_epoch=iterations, learning_starts=0, updates_per_iteration=1 if learn else 0
@@ -65,6 +66,7 @@ def measure(num_envs: int, iterations: int, learn: bool, devices: int, repeats: 
         jax.block_until_ready(metrics)
         best = min(best, time.perf_counter() - t0)
     return {
+        "preset": preset,
         "num_envs": num_envs,
         "devices": devices,
         "learn": learn,
@@ -75,13 +77,12 @@ def measure(num_envs: int, iterations: int, learn: bool, devices: int, repeats: 
     }
 
 
-def run_point(num_envs: int, iterations: int, learn: bool, devices: int) -> dict:
+def run_point(num_envs: int, iterations: int, learn: bool, devices: int, preset: str = "ideal") -> dict:
     """``measure`` in a fresh process with ``devices`` host devices."""
     from _common import run_with_devices
 
-    return run_with_devices(
-        __file__, ["--point", str(num_envs), str(iterations), str(int(learn)), str(devices)], devices
-    )
+    args = ["--point", str(num_envs), str(iterations), str(int(learn)), str(devices), "--preset", preset]
+    return run_with_devices(__file__, args, devices)
 
 
 def plot(results: list[dict], path: str) -> None:
@@ -119,10 +120,11 @@ def main(argv=None):
     parser.add_argument("--devices", type=int, default=None, help="the many-device count (default: one per core)")
     parser.add_argument("--out", default=".", help="folder for train_throughput.png")
     parser.add_argument("--point", nargs=4, type=int, help=argparse.SUPPRESS)
+    parser.add_argument("--preset", default="ideal", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.point:
         num_envs, iterations, learn, devices = args.point
-        print(json.dumps(measure(num_envs, iterations, bool(learn), devices)))
+        print(json.dumps(measure(num_envs, iterations, bool(learn), devices, preset=args.preset)))
         return
 
     sys.path.insert(0, HERE)
@@ -137,6 +139,10 @@ def main(argv=None):
             for learn in (True, False):
                 results.append(run_point(n, args.iterations, learn, devices))
                 print(json.dumps({"benchmark": "train_throughput_point", **results[-1]}), flush=True)
+    realistic = {}  # the default preset at the first world count, by device count
+    for devices in sorted({1, many}):
+        realistic[devices] = run_point(args.num_envs[0], args.iterations, True, devices, preset="default")
+        print(json.dumps({"benchmark": "train_throughput_point", **realistic[devices]}), flush=True)
 
     def sps(n, devices, learn=True):
         return next(
@@ -166,6 +172,11 @@ def main(argv=None):
         "train_vs_collect_only_all": round(sps(n0, many) / sps(n0, many, False), 2),
         "c_mujoco_physics_only_env_steps_per_s": c_env_steps,
         "train_vs_c_mujoco_physics_only": round(sps(n0, many) / c_env_steps, 3),
+        "default_preset_env_steps_per_s_1dev": realistic[1]["env_steps_per_s"],
+        "default_preset_env_steps_per_s_all": realistic[many]["env_steps_per_s"],
+        "default_vs_ideal_all": round(realistic[many]["env_steps_per_s"] / sps(n0, many), 3),
+        "default_vs_c_mujoco_physics_only": round(realistic[many]["env_steps_per_s"] / c_env_steps, 3),
+        "default_preset_compile_s": max(r["compile_s"] for r in realistic.values()),
         "compile_s_max": compile_s,
         "replay_bytes_per_transition": per_transition,
         "replay_bytes_ratio_to_one_obs_plus_fields": round(ratio, 3),
@@ -190,6 +201,13 @@ def main(argv=None):
         f"at {n0} worlds on {many} devices, the training loop runs {loop / sps(n0, many, False):.2f}x collect only "
         f"and {loop / c_env_steps:.3f}x C MuJoCo's physics alone ({c_env_steps:,} env steps/s = physics steps / "
         f"{per_action}, {many} threads)"
+    )
+    default = realistic[many]["env_steps_per_s"]
+    print(
+        f"default preset (the realistic task, onboard filter) at {n0} worlds: {default:,} env steps/s on {many} "
+        f"devices ({realistic[1]['env_steps_per_s']:,} on 1) = {default / loop:.2f}x the ideal task's and "
+        f"{default / c_env_steps:.3f}x C MuJoCo's physics alone; compiled in "
+        f"{max(r['compile_s'] for r in realistic.values()):.1f} s"
     )
     one = sps(n0, 1)
     what = f"#3 target >= 20,000 env steps/s at {n0} worlds, one XLA device"
