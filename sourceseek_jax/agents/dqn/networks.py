@@ -25,6 +25,29 @@ from sourceseek_jax.agents.policy import FunctionPolicy, memoryless
 from sourceseek_jax.config import Config, EnvConfig
 
 
+class _Taps(nn.Module):
+    """A 1-D "VALID" convolution as one matrix product: each output's ``kernel`` input windows side by side.
+
+    Holds the parameters ``nn.Conv`` holds (``kernel`` (K, C, F), ``bias`` (F,), the same initializers), so
+    checkpoints of either load in the other.  On CPU, XLA runs a small convolution and its two gradient
+    convolutions through a slow path: as matrix products the network's update took about 6 ms less of a
+    36 ms training iteration (docs/tuning.md).
+    """
+
+    features: int
+    kernel: int
+    stride: int
+
+    @nn.compact
+    def __call__(self, x):  # x: (..., A, C)
+        weights = self.param("kernel", nn.initializers.lecun_normal(), (self.kernel, x.shape[-1], self.features))
+        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
+        outputs = (x.shape[-2] - self.kernel) // self.stride + 1
+        end = self.stride * (outputs - 1) + 1
+        windows = jnp.concatenate([x[..., k : k + end : self.stride, :] for k in range(self.kernel)], axis=-1)
+        return windows @ weights.reshape(-1, self.features) + bias
+
+
 class CircularConv(nn.Module):
     """1-D convolution over the azimuth with wrap-around padding."""
 
@@ -36,7 +59,7 @@ class CircularConv(nn.Module):
     def __call__(self, x):  # x: (..., A, C)
         pad = self.kernel // 2
         x = jnp.concatenate([x[..., -pad:, :], x, x[..., :pad, :]], axis=-2) if pad else x
-        return nn.Conv(self.features, (self.kernel,), strides=(self.stride,), padding="VALID")(x)
+        return _Taps(self.features, self.kernel, self.stride, name="Conv_0")(x)
 
 
 class QNetwork(nn.Module):
