@@ -29,6 +29,23 @@ def best_of(fn, repeats: int = 5) -> float:
     return best
 
 
+def time_epoch(trainer, carry, repeats: int = 3) -> tuple[float, float]:
+    """(cold compile s, best epoch s over ``repeats``) of ``trainer``'s epoch as ``train.py`` compiles it,
+    started from ``carry`` (one untimed epoch first: it also puts data into the replay)."""
+    started = time.perf_counter()
+    epoch = trainer.compile_epoch(carry)
+    compile_s = time.perf_counter() - started
+    carry, _ = epoch(carry)
+    jax.block_until_ready(carry)
+    best = float("inf")
+    for _ in range(repeats):
+        started = time.perf_counter()
+        carry, metrics = epoch(carry)
+        jax.block_until_ready(metrics)
+        best = min(best, time.perf_counter() - started)
+    return compile_s, best
+
+
 def machine_line() -> str:
     return (
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "

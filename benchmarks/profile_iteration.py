@@ -25,12 +25,14 @@ its iterations), so what the stages miss (fusion across stages, copies,
 the scan) shows as the difference.  XLA:CPU pays per operation, so a
 stage's time alone can exceed its share inside the fused program.
 
-Last, the training epoch as ``train.py`` runs it (one host device per core,
-``Trainer.compile_epoch`` with the training's compiler options): its cold
-compile and its milliseconds per iteration.  With ``--against REV`` the same
-measurement runs on the package of git revision REV (checked out in a
-temporary worktree) in the same run, the two alternating, each process's
-best kept, and the ratios printed: the side-by-side figure of a speed-up.
+With ``--against REV``, the training as a user runs it, side by side: this
+checkout's ``train.py`` and that of git revision REV (checked out in a
+temporary worktree), each run for ``--epochs`` epochs in a fresh process
+(one host device per core, its own compiler options, no compilation cache,
+so the compile is cold), the two alternating ``--rounds`` times.  It prints
+each side's best and median milliseconds per iteration over the epochs
+after the first, the compile time ``train.py`` printed, and the ratios.
+``--epoch-only`` skips the stages.
 """
 
 from __future__ import annotations
@@ -48,7 +50,7 @@ import jax.numpy as jnp
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _common import best_of, command_line, machine_line, run_with_devices  # noqa: E402
+from _common import best_of, command_line, machine_line  # noqa: E402
 
 from sourceseek_jax import belief as belief_lib  # noqa: E402
 from sourceseek_jax import replay as replay_lib  # noqa: E402
@@ -204,63 +206,34 @@ def profile_stages(args) -> dict:
     }
 
 
-def measure_epoch(preset: str, epochs: int) -> dict:
-    """The training epoch as ``train.py`` compiles and runs it, in this process (its devices already set).
+def train_point(preset: str, epochs: int, tree: str) -> dict:
+    """``train.py`` of checkout ``tree`` run for ``epochs`` epochs in a fresh process, as a user runs it
+    (one host device per core, its own compiler options) with no compilation cache, so the compile is cold.
 
-    Uses only what every revision since the epoch had ``compile_epoch`` has, so ``--against`` can run it
-    on an older package.
+    Returns the compile time it printed and, over the epochs after the first (which includes the steps
+    before learning starts), its best and median milliseconds per iteration from ``metrics.jsonl``.
     """
-    from sourceseek_jax.hostdevices import cpu_cores
-    from sourceseek_jax.sharding import make_mesh
-
-    config = PRESETS[preset]()
-    devices = len(jax.devices())
-    trainer = make_train(config, make_mesh(devices) if devices > 1 else None)
-    carry = trainer.init_placed(trainer.root_key())
-    late = carry.replace(iteration=jnp.int32(config.train.learning_starts + 1))  # past learning_starts: it learns
-    started = time.perf_counter()
-    epoch = trainer.compile_epoch(late)
-    compile_s = time.perf_counter() - started
-    carry, _ = epoch(late)
-    best = float("inf")
-    for _ in range(epochs):
-        started = time.perf_counter()
-        carry, metrics = epoch(carry)
-        jax.block_until_ready(metrics)
-        best = min(best, time.perf_counter() - started)
-    import sourceseek_jax
-
+    env = {**os.environ, "PYTHONPATH": os.path.abspath(tree), "JAX_COMPILATION_CACHE_DIR": ""}
+    env.pop("XLA_FLAGS", None)
+    with tempfile.TemporaryDirectory(prefix="profile-train-") as runs:
+        args = ["--preset", preset, "--epochs", str(epochs), "--eval-every-epochs", "0"]
+        args += ["--runs-dir", runs, "--run-name", "point", "--no-progress"]
+        out = subprocess.run(
+            [sys.executable, os.path.join(tree, "train.py"), *args], env=env, check=True, capture_output=True, text=True
+        ).stdout
+        with open(os.path.join(runs, "point", "metrics.jsonl")) as f:
+            rows = [json.loads(line) for line in f]
+    compiled = [line for line in out.splitlines() if line.startswith("compiled one epoch in ")]
+    per_iteration = [1e3 * r["wall_time_s"] / (r["iterations"] // r["epoch"]) for r in rows[1:]]
     return {
-        "package": os.path.dirname(sourceseek_jax.__file__),
-        "devices": devices,
-        "cores": cpu_cores(),
-        "compile_s": round(compile_s, 2),
-        "iteration_ms": round(1e3 * best / config.train.iterations_per_epoch, 3),
+        "compile_s": float(compiled[-1].split()[-2]) if compiled else float("nan"),
+        "iteration_ms": round(min(per_iteration), 3),
+        "median_iteration_ms": round(float(np.median(per_iteration)), 3),
     }
 
 
-def epoch_point(preset: str, epochs: int, checkout: str | None = None) -> dict:
-    """``measure_epoch`` in a fresh process with one host device per core, on ``checkout``'s package
-    (None: this one)."""
-    from sourceseek_jax.hostdevices import cpu_cores
-
-    args = ["--epoch-point", preset, str(epochs)]
-    if checkout is None:
-        return run_with_devices(__file__, args, cpu_cores())
-    env = {**os.environ, "PYTHONPATH": os.path.abspath(checkout)}
-    env.pop("XLA_FLAGS", None)
-    from sourceseek_jax.hostdevices import xla_flags
-
-    if cpu_cores() > 1:
-        env["XLA_FLAGS"] = xla_flags(cpu_cores())
-    out = subprocess.run(
-        [sys.executable, os.path.abspath(__file__), *args], env=env, check=True, capture_output=True, text=True
-    )
-    return json.loads(out.stdout.strip().splitlines()[-1])
-
-
-def compare_epochs(preset: str, against: str, rounds: int, epochs: int) -> dict:
-    """This package's training epoch beside revision ``against``'s, ``rounds`` alternating processes each."""
+def compare_training(preset: str, against: str, rounds: int, epochs: int) -> dict:
+    """This checkout's ``train.py`` beside revision ``against``'s, ``rounds`` alternating runs each."""
     root = subprocess.run(
         ["git", "rev-parse", "--show-toplevel"], cwd=os.path.dirname(os.path.abspath(__file__)),
         check=True, capture_output=True, text=True,
@@ -274,14 +247,12 @@ def compare_epochs(preset: str, against: str, rounds: int, epochs: int) -> dict:
         try:
             runs = {rev: [], "this tree": []}
             for _ in range(rounds):
-                runs[rev].append(epoch_point(preset, epochs, tree))
-                runs["this tree"].append(epoch_point(preset, epochs))
+                runs[rev].append(train_point(preset, epochs, tree))
+                runs["this tree"].append(train_point(preset, epochs, root))
         finally:
             subprocess.run(["git", "worktree", "remove", "--force", tree], cwd=root, capture_output=True)
-    best = {
-        name: {k: min(r[k] for r in points) for k in ("compile_s", "iteration_ms")} for name, points in runs.items()
-    }
-    return {"against": rev, "devices": runs[rev][0]["devices"], "best": best, "runs": runs}
+    best = {name: {k: min(r[k] for r in points) for k in points[0]} for name, points in runs.items()}
+    return {"against": rev, "best": best, "runs": runs}
 
 
 def main(argv=None):
@@ -290,35 +261,29 @@ def main(argv=None):
     parser.add_argument("--repeats", type=int, default=20, help="timed calls of each stage; the best is kept")
     parser.add_argument("--warm-steps", type=int, default=20, help="env steps taken before timing (default: 20)")
     parser.add_argument("--against", metavar="REV", help="also time git revision REV's training epoch, side by side")
-    parser.add_argument("--epoch-only", action="store_true", help="skip the stages: time the training epoch alone")
-    parser.add_argument("--rounds", type=int, default=2, help="alternating processes per side with --against")
-    parser.add_argument("--epoch-point", nargs=2, help=argparse.SUPPRESS)
+    parser.add_argument("--epoch-only", action="store_true", help="with --against: skip the stages")
+    parser.add_argument("--rounds", type=int, default=2, help="alternating runs per side with --against (default: 2)")
+    parser.add_argument("--epochs", type=int, default=8, help="epochs of each run with --against (default: 8)")
     args = parser.parse_args(argv)
-    if args.epoch_point:
-        print(json.dumps(measure_epoch(args.epoch_point[0], int(args.epoch_point[1]))))
-        return
 
     print(command_line())
     print(machine_line())
     record = {"benchmark": "profile_iteration", "preset": args.preset}
-    if not args.epoch_only:
+    if not (args.epoch_only and args.against):
         record.update(profile_stages(args))
     if args.against:
-        side = compare_epochs(args.preset, args.against, args.rounds, epochs=3)
+        side = compare_training(args.preset, args.against, args.rounds, args.epochs)
         rev, best = side["against"], side["best"]
-        print(f"training epoch as train.py runs it ({side['devices']} host devices, the training's compiler options), "
-              f"best of {args.rounds} alternating processes each:")  # fmt: skip
-        print(f"{'':<22}{'ms/iteration':>14}{'compile s':>11}")
+        print(f"train.py --epochs {args.epochs} of each (cold compile; epochs 2-{args.epochs}), "
+              f"best of {args.rounds} alternating runs each:")  # fmt: skip
+        print(f"{'':<14}{'ms/iteration':>14}{'median':>10}{'compile s':>11}")
         for name in (rev, "this tree"):
-            print(f"{name:<22}{best[name]['iteration_ms']:>14.2f}{best[name]['compile_s']:>11.1f}")
-        ratio = {k: best["this tree"][k] / best[rev][k] for k in ("iteration_ms", "compile_s")}
-        print(f"{'ratio':<22}{ratio['iteration_ms']:>14.2f}{ratio['compile_s']:>11.2f}")
+            b = best[name]
+            print(f"{name:<14}{b['iteration_ms']:>14.2f}{b['median_iteration_ms']:>10.2f}{b['compile_s']:>11.1f}")
+        ratio = {k: best["this tree"][k] / best[rev][k] for k in best[rev]}
+        print(f"{'ratio':<14}{ratio['iteration_ms']:>14.2f}{ratio['median_iteration_ms']:>10.2f}"
+              f"{ratio['compile_s']:>11.2f}")  # fmt: skip
         record["against"] = {**side, "ratio": {k: round(v, 3) for k, v in ratio.items()}}
-    else:
-        point = epoch_point(args.preset, 3)
-        print(f"training epoch as train.py runs it ({point['devices']} host devices): "
-              f"{point['iteration_ms']:.2f} ms/iteration, compiled in {point['compile_s']:.1f} s")  # fmt: skip
-        record["training_epoch"] = point
     print(json.dumps(record))
 
 

@@ -30,7 +30,6 @@ import dataclasses
 import json
 import os
 import sys
-import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 TARGETS = {"train_1dev_512": 20000, "compile_s": 60}
@@ -38,7 +37,8 @@ TARGETS = {"train_1dev_512": 20000, "compile_s": 60}
 
 def measure(num_envs: int, iterations: int, learn: bool, devices: int, repeats: int = 3, preset: str = "ideal") -> dict:
     """One point of ``preset``, in this process (JAX already configured for ``devices``)."""
-    import jax
+
+    from _common import time_epoch
 
     from sourceseek_jax import observation
     from sourceseek_jax import replay as replay_lib
@@ -54,17 +54,7 @@ def measure(num_envs: int, iterations: int, learn: bool, devices: int, repeats: 
     config = Config(env=env, train=train)
     trainer = make_train(config, make_mesh(devices) if devices > 1 else None)
     carry = trainer.init_placed(trainer.root_key())
-    t0 = time.perf_counter()
-    epoch = trainer.compile_epoch(carry)
-    compile_s = time.perf_counter() - t0
-    carry, _ = epoch(carry)  # warm-up; also puts data into the replay
-    jax.block_until_ready(carry)
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        carry, metrics = epoch(carry)
-        jax.block_until_ready(metrics)
-        best = min(best, time.perf_counter() - t0)
+    compile_s, best = time_epoch(trainer, carry, repeats)
     return {
         "preset": preset,
         "num_envs": num_envs,
