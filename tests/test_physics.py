@@ -1,4 +1,5 @@
-"""physics: the quadrotor's velocity controller holds altitude and reaches its set speeds."""
+"""physics: the quadrotor's velocity controller holds altitude and reaches its set speeds; the substep loop
+keeps the flight of stepping the whole mjx.Data."""
 
 import jax
 import jax.numpy as jnp
@@ -6,7 +7,7 @@ import numpy as np
 import pytest
 
 from sourceseek_jax.actions import DIRECTIONS
-from sourceseek_jax.physics import Quadrotor
+from sourceseek_jax.physics import Quadrotor, mjx, rotor_thrusts
 
 pytestmark = pytest.mark.float_sensitive
 
@@ -67,3 +68,25 @@ def test_circling_through_the_four_headings_holds_altitude(quad):
         return jax.lax.scan(body, data, jnp.arange(40))[1]
 
     assert np.max(np.abs(np.asarray(run()) - 2.0)) < 0.1
+
+
+def test_control_step_matches_stepping_the_whole_mjx_data(quad, env_config):
+    # control_step carries only STATE_FIELDS through its substeps; stepping the whole mjx.Data with the
+    # same controller must give the same flight.
+    setpoint = jnp.array([1.5, -0.5, 0.3])
+
+    @jax.jit
+    def both():
+        data = quad.init_data(jnp.array([0.0, 0.0, 2.0]))
+        full = data
+        for _ in range(3 * env_config.substeps):
+            ctrl = rotor_thrusts(quad.params, full.qpos, full.qvel, setpoint)
+            full = mjx.step(quad.mjx_model, full.replace(ctrl=ctrl))
+        for _ in range(3):
+            data = quad.control_step(data, setpoint)
+        return data, full
+
+    carried, full = both()
+    for field in ("qpos", "qvel", "ctrl", "time"):
+        np.testing.assert_allclose(getattr(carried, field), getattr(full, field), rtol=1e-5, atol=1e-5)
+    assert float(carried.qpos[0]) > 0.1  # it flew
