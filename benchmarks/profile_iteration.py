@@ -260,7 +260,7 @@ def main(argv=None):
     parser.add_argument("--preset", choices=sorted(PRESETS), default="default", help="the config (default: default)")
     parser.add_argument("--repeats", type=int, default=20, help="timed calls of each stage; the best is kept")
     parser.add_argument("--warm-steps", type=int, default=20, help="env steps taken before timing (default: 20)")
-    parser.add_argument("--against", metavar="REV", help="also time git revision REV's training epoch, side by side")
+    parser.add_argument("--against", metavar="REV", help="also run git revision REV's train.py beside this one's")
     parser.add_argument("--epoch-only", action="store_true", help="with --against: skip the stages")
     parser.add_argument("--rounds", type=int, default=2, help="alternating runs per side with --against (default: 2)")
     parser.add_argument("--epochs", type=int, default=8, help="epochs of each run with --against (default: 8)")

@@ -13,8 +13,9 @@ per iteration) with a full replay, for each world count:
 
 plus compile time and the replay's bytes per transition; and the ``default``
 preset's epoch (the realistic task, with the onboard filter) at the first
-world count, on one device and on one per core, beside the ideal task's.  Each point runs in
-its own process, because the host device count is fixed when JAX starts.
+world count, on one device and on one per core, beside the ideal task's.
+Each point runs in its own process, because the host device count is fixed
+when JAX starts.
 Also measured in the same run: C MuJoCo's ``mujoco.rollout`` on the bare
 quadrotor with one thread per core, as env steps/s (physics steps / the
 physics steps of one action): the physics-only ceiling.  The loop against
@@ -37,7 +38,6 @@ TARGETS = {"train_1dev_512": 20000, "compile_s": 60}
 
 def measure(num_envs: int, iterations: int, learn: bool, devices: int, repeats: int = 3, preset: str = "ideal") -> dict:
     """One point of ``preset``, in this process (JAX already configured for ``devices``)."""
-
     from _common import time_epoch
 
     from sourceseek_jax import observation
@@ -133,6 +133,7 @@ def main(argv=None):
     for devices in sorted({1, many}):
         realistic[devices] = run_point(args.num_envs[0], args.iterations, True, devices, preset="default")
         print(json.dumps({"benchmark": "train_throughput_point", **realistic[devices]}), flush=True)
+    default_compile_s = max(r["compile_s"] for r in realistic.values())
 
     def sps(n, devices, learn=True):
         return next(
@@ -166,7 +167,7 @@ def main(argv=None):
         "default_preset_env_steps_per_s_all": realistic[many]["env_steps_per_s"],
         "default_vs_ideal_all": round(realistic[many]["env_steps_per_s"] / sps(n0, many), 3),
         "default_vs_c_mujoco_physics_only": round(realistic[many]["env_steps_per_s"] / c_env_steps, 3),
-        "default_preset_compile_s": max(r["compile_s"] for r in realistic.values()),
+        "default_preset_compile_s": default_compile_s,
         "compile_s_max": compile_s,
         "replay_bytes_per_transition": per_transition,
         "replay_bytes_ratio_to_one_obs_plus_fields": round(ratio, 3),
@@ -196,8 +197,7 @@ def main(argv=None):
     print(
         f"default preset (the realistic task, onboard filter) at {n0} worlds: {default:,} env steps/s on {many} "
         f"devices ({realistic[1]['env_steps_per_s']:,} on 1) = {default / loop:.2f}x the ideal task's and "
-        f"{default / c_env_steps:.3f}x C MuJoCo's physics alone; compiled in "
-        f"{max(r['compile_s'] for r in realistic.values()):.1f} s"
+        f"{default / c_env_steps:.3f}x C MuJoCo's physics alone; compiled in {default_compile_s:.1f} s"
     )
     one = sps(n0, 1)
     what = f"#3 target >= 20,000 env steps/s at {n0} worlds, one XLA device"
