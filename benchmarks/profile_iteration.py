@@ -54,7 +54,6 @@ from _common import best_of, command_line, machine_line  # noqa: E402
 
 from sourceseek_jax import belief as belief_lib  # noqa: E402
 from sourceseek_jax import replay as replay_lib  # noqa: E402
-from sourceseek_jax.agents.baselines import belief_policy  # noqa: E402
 from sourceseek_jax.agents.dqn.losses import make_loss  # noqa: E402
 from sourceseek_jax.agents.dqn.train import make_act, make_iteration, make_train, soft_update  # noqa: E402
 from sourceseek_jax.config import PRESETS, spawn_bound  # noqa: E402
@@ -120,8 +119,7 @@ def stages(config, trainer, carry) -> dict:
                 )(states)
 
             out["probe gains"] = (jax.jit(gains), (states,))
-    guide = belief_policy(cfg) if tcfg.explore_guide > 0 else None
-    act = make_act(trainer.network, guide, tcfg.explore_guide)
+    act = make_act(trainer.network, tcfg.guide_bonus, tcfg.explore_guide)
     out["acting"] = (jax.jit(act), (carry.train.params, states.obs, jax.random.key(2), jnp.float32(0.1)))
 
     def add(replay, obs):

@@ -426,12 +426,12 @@ class TrainConfig:
     explore_guide: float = param(
         0.0,
         "share of the exploratory actions that fly toward the onboard filter's estimate "
-        "(agents.baselines.belief_policy) instead of a uniform one; needs belief_particles > 0",
+        "(sourceseek_jax.guide) instead of a uniform one; needs belief_particles > 0",
         within(0, 1),
     )
     guide_bonus: float = param(
         0.0,
-        "bonus on the Q-value of the onboard filter's heading (agents.baselines.belief_policy) when choosing an "
+        "bonus on the Q-value of the onboard filter's heading (sourceseek_jax.guide) when choosing an "
         "action: acting, validating, evaluating and the TD target's bootstrap action, never in the learned "
         "values; the agent leaves that heading only where it has learned one worth more; "
         "needs belief_particles > 0",

@@ -135,16 +135,15 @@ class SourceSeekEnv:
         depth = cast_rays(
             pos, self.ray_directions, forest, self.config.depth_max_range_m, half_width, min_pool=mode == "minpool"
         )
-        summary, belief_map = jnp.zeros(0), jnp.zeros(0)
+        offset = spread = gains = belief_map = jnp.zeros(0)
         if belief is not None:
-            summary = [belief_lib.mean(belief) - pos[:2], belief_lib.spread(belief)]
+            offset, spread = belief_lib.mean(belief) - pos[:2], belief_lib.spread(belief)
             if self.config.belief_steering:
-                summary.append(belief_lib.probe_gains(belief, pos[:2], pos[2], self.sensor_model))
-            summary = jnp.concatenate(summary)
+                gains = belief_lib.probe_gains(belief, pos[:2], pos[2], self.sensor_model)
             if self.config.belief_map:
                 belief_map = belief_lib.polar_map(belief, pos[:2])
         readings = observation.Readings(
-            pos, velocity, signal, signal_history, action_history, depth, summary, arena, belief_map
+            pos, velocity, signal, signal_history, action_history, depth, offset, spread, gains, arena, belief_map
         )
         return observation.observe(self.config, readings)
 

@@ -40,8 +40,9 @@ class Readings(NamedTuple):
     signal_history: jax.Array  # (H,) previous signals, newest first
     action_history: jax.Array  # (H,) int32 previous actions, newest first, -1 before the first
     depth_m: jax.Array  # (A E,) range to a trunk or the ground per ray or sector, m
-    belief: jax.Array  # (4,) the onboard filter's offset to the source estimate and its spread, m, then
-    # with belief_steering its probe_gains (4,); (0,) when off
+    belief_offset: jax.Array  # (2,) from the drone to the onboard filter's estimate of the source, m; (0,) when off
+    belief_spread: jax.Array  # (2,) the filter's std along x and y, m; (0,) when off
+    probe_gains: jax.Array  # (4,) belief.probe_gains with belief_steering; (0,) otherwise
     arena_size_m: jax.Array  # () side of the search area, m
     belief_map: jax.Array  # (belief.MAP_CELLS,) the filter's weight per cell of belief.polar_map; (0,) when off
 
@@ -90,17 +91,17 @@ def _encode_position(parts: dict, cfg: EnvConfig) -> jax.Array:
     return jnp.concatenate([parts["position"][..., :2] / half, half / 50.0], axis=-1)
 
 
-def _encode_belief(parts: dict, cfg: EnvConfig) -> jax.Array:
-    # The bearing as a unit vector, and the range and spread on a log scale.
-    offset, std = parts["belief"][..., :2], parts["belief"][..., 2:4]
+def _encode_belief_offset(parts: dict, cfg: EnvConfig) -> jax.Array:
+    # The bearing as a unit vector, and the range on a log scale.
+    offset = parts["belief_offset"]
     far = jnp.linalg.norm(offset, axis=-1, keepdims=True)
-    out = [offset / jnp.maximum(far, 0.5), jnp.log1p(far) / 3, jnp.log1p(std) / 3]
-    if cfg.belief_steering:
-        # What a reading ahead on each heading would tell, and the belief searcher's action that weighs it.
-        gains = parts["belief"][..., 4:]
-        slot = steering.seeking(offset, gains, steering.free_headings(parts["depth"], cfg))
-        out += [gains, jax.nn.one_hot(slot, len(HORIZONTAL))]
-    return jnp.concatenate(out, axis=-1)
+    return jnp.concatenate([offset / jnp.maximum(far, 0.5), jnp.log1p(far) / 3], axis=-1)
+
+
+def _encode_probe_gains(parts: dict, cfg: EnvConfig) -> jax.Array:
+    # What a reading ahead on each heading would tell, and the guide's action that weighs it.
+    slot = steering.guide_slot(parts["belief_offset"], parts["probe_gains"], parts["depth"], cfg)
+    return jnp.concatenate([parts["probe_gains"], jax.nn.one_hot(slot, len(HORIZONTAL))], axis=-1)
 
 
 def _encode_depth(parts: dict, cfg: EnvConfig) -> jax.Array:
@@ -162,15 +163,32 @@ TERMS: tuple[Term, ...] = (
         encode=_encode_position,
     ),
     Term(
-        "belief",
-        lambda cfg: (8 if cfg.belief_steering else 4) if cfg.belief_particles else 0,
-        lambda r, cfg: r.belief,
-        "the onboard particle filter's offset from the drone to its estimate of the source, and its "
-        "std along x and y, m; with `belief_particles` > 0. With `belief_steering` also how much a reading "
-        "4 m ahead on each horizontal heading would tell its hypotheses apart (0 to 1), and the network "
-        "also reads the free horizontal action that weighs that against closing the offset",
-        "4, 8 or 0",
-        encode=_encode_belief,
+        "belief_offset",
+        lambda cfg: 2 if cfg.belief_particles else 0,
+        lambda r, cfg: r.belief_offset,
+        "the onboard particle filter's offset from the drone to its estimate of the source, m; "
+        "with `belief_particles` > 0",
+        "2 or 0",
+        encode=_encode_belief_offset,
+    ),
+    Term(
+        "belief_spread",
+        lambda cfg: 2 if cfg.belief_particles else 0,
+        lambda r, cfg: r.belief_spread,
+        "the filter's std along x and y, m; with `belief_particles` > 0",
+        "2 or 0",
+        # The spread on a log scale.
+        encode=lambda parts, cfg: jnp.log1p(parts["belief_spread"]) / 3,
+    ),
+    Term(
+        "probe_gains",
+        lambda cfg: 4 if cfg.belief_particles and cfg.belief_steering else 0,
+        lambda r, cfg: r.probe_gains,
+        "how much a reading 4 m ahead on each horizontal heading would tell the filter's hypotheses apart "
+        "(0 to 1); with `belief_steering`. The network also reads the guide's action (`sourceseek_jax.guide`): "
+        "the free horizontal heading that weighs this against closing the offset",
+        "4 or 0",
+        encode=_encode_probe_gains,
     ),
     Term(
         "belief_map",
@@ -215,14 +233,19 @@ def observe(config: EnvConfig, readings: Readings) -> jax.Array:
     return jnp.concatenate([term.value(readings, config) for term in TERMS]).astype(jnp.float32)
 
 
+def parts(config: EnvConfig, obs: jax.Array) -> dict[str, jax.Array]:
+    """``obs`` (..., size) as its named terms, each (..., term size)."""
+    return {name: obs[..., s] for name, s in layout(config).items()}
+
+
 def network_inputs(config: EnvConfig, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
     """What the network reads from ``obs`` (..., size): the ring (..., A, C) and the flat vector (..., F)."""
-    parts = {name: obs[..., s] for name, s in layout(config).items()}
+    named = parts(config, obs)
     ring, flat = [], []
     for term in TERMS:
         if term.size(config) == 0:
             continue
-        encoded = parts[term.name] if term.encode is None else term.encode(parts, config)
+        encoded = named[term.name] if term.encode is None else term.encode(named, config)
         (ring if term.ring else flat).append(encoded)
     return jnp.concatenate(ring, axis=-1), jnp.concatenate(flat, axis=-1)
 

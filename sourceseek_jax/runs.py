@@ -149,9 +149,7 @@ class Run:
 
     def policy(self, seed_index: int = 0):
         """The greedy agent (of seed ``seed_index``) as a ``Policy``: ``init(key)``, ``act(memory, obs, key)``."""
-        from sourceseek_jax.agents.dqn.networks import make_policy
-
-        return make_policy(self.trainer.network, self.params(seed_index))
+        return self.trainer.policy(self.params(seed_index))
 
 
 def load_run(

@@ -77,3 +77,14 @@ def toward(offset: jax.Array, free: jax.Array) -> jax.Array:
     """(...) the slot (of ``HORIZONTAL``) of the action that closes most of ``offset`` (..., 2), among
     the ``free`` (..., 4) ones if any."""
     return _best_free(_progress(offset), free)
+
+
+def guide_slot(offset: jax.Array, gains: jax.Array, depth: jax.Array, config: EnvConfig) -> jax.Array:
+    """(...) the slot (of ``HORIZONTAL``) the guide flies, from the observation's raw parts: the
+    ``belief_offset`` (..., 2), the ``probe_gains`` (..., 4, or (..., 0) without ``belief_steering``)
+    and the ``depth`` ring.  ``seeking`` with the gains, ``toward`` without; free headings only.
+
+    The one rule both the network's reading of the belief (``observation``) and the guide's action
+    (``guide``) use."""
+    free = free_headings(depth, config)
+    return seeking(offset, gains, free) if config.belief_steering else toward(offset, free)

@@ -16,7 +16,6 @@ from jax.sharding import PartitionSpec as P
 
 from sourceseek_jax import distributed, hostdevices, observation
 from sourceseek_jax import replay as replay_lib
-from sourceseek_jax.agents.dqn.networks import make_policy
 from sourceseek_jax.agents.dqn.train import Trainer, make_train
 from sourceseek_jax.checkpoint import BEST, Checkpointer, CheckpointError
 from sourceseek_jax.cli import COMMAND, PROG, spelled
@@ -67,7 +66,7 @@ def make_validation(trainer: Trainer):
         keys = eval_keys("val", 0, episodes)
         if mesh is not None and episodes % mesh.size == 0:
             keys = jax.lax.with_sharding_constraint(keys, NamedSharding(mesh, P(WORLDS)))
-        outcome = rollout(trainer.env, make_policy(trainer.network, params), keys)["outcome"]
+        outcome = rollout(trainer.env, trainer.policy(params), keys)["outcome"]
         return jnp.mean(outcome == 0), jnp.mean(outcome == 1)
 
     fn = rates if cfg.train.num_seeds == 1 else jax.vmap(rates)

@@ -60,9 +60,9 @@ def _belief_obs(cfg, bearing, blocked_degrees=None, gains=None):
     lay = observation.layout(cfg)
     obs = np.zeros(observation.size(cfg), np.float32)
     obs[lay["depth"]] = 1.0  # every ray at its full range
-    obs[lay["belief"].start : lay["belief"].start + 2] = bearing  # the offset to the estimate
+    obs[lay["belief_offset"]] = bearing  # the offset to the estimate
     if gains is not None:
-        obs[lay["belief"].start + 4 : lay["belief"].stop] = gains
+        obs[lay["probe_gains"]] = gains
     if blocked_degrees is not None:  # a trunk 1 m away on that bearing, on the middle ring
         a = round(blocked_degrees / 360 * cfg.depth_azimuths) % cfg.depth_azimuths
         ray = lay["depth"].start + a * cfg.depth_elevations + cfg.depth_elevations // 2

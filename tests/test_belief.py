@@ -137,9 +137,9 @@ def test_the_env_belief_term_points_at_the_source_once_the_drone_has_flown_an_l(
 
     @jax.jit
     def fly(key):
-        """The belief term at reset and after an L of 2 x 15 steps towards the arena's centre, and the truth then."""
+        """The spread at reset; the offset, the spread and the truth after an L of 2 x 15 steps to the centre."""
         state = env.reset(key)
-        first = state.obs[lay["belief"]]
+        first = state.obs[lay["belief_spread"]]
         toward_x = jnp.where(state.data.qpos[0] < 0, 0, 3)  # +x or -x
         toward_y = jnp.where(state.data.qpos[1] < 0, 1, 4)  # +y or -y
 
@@ -148,17 +148,18 @@ def test_the_env_belief_term_points_at_the_source_once_the_drone_has_flown_an_l(
 
         state, ended = jax.lax.scan(body, state, jnp.arange(30))
         truth = state.source_pos[:2] - state.data.qpos[:2]
-        return first, state.obs[lay["belief"]], truth, state.obs[lay["position"]], state.data.qpos[:2], ended.any()
+        last = state.obs[lay["belief_offset"]], state.obs[lay["belief_spread"]]
+        return first, last, truth, state.obs[lay["position"]], state.data.qpos[:2], ended.any()
 
     for key in jax.random.split(jax.random.key(5), 4):
-        first, last, truth, gps, pos, ended = (np.asarray(x) for x in fly(key))
+        first, (offset, spread), truth, gps, pos, ended = jax.tree.map(np.asarray, fly(key))
         if ended:  # reached the source on the way: nothing left to locate
             continue
         np.testing.assert_allclose(gps, [*pos, cfg.arena_size_m[0] / 2], atol=1e-5)
-        assert np.linalg.norm(first[2:]) > 5.0  # one reading: a ring, spread wide
+        assert np.linalg.norm(first) > 5.0  # one reading: a ring, spread wide
         # Near the line flown, range tells little sideways: the error may grow with the distance.
-        assert np.linalg.norm(last[:2] - truth) < 0.5 + 0.25 * np.linalg.norm(truth), (last, truth)
-        assert np.linalg.norm(last[2:]) < np.linalg.norm(first[2:]) / 3  # and narrowed
+        assert np.linalg.norm(offset - truth) < 0.5 + 0.25 * np.linalg.norm(truth), (offset, truth)
+        assert np.linalg.norm(spread) < np.linalg.norm(first) / 3  # and narrowed
 
 
 def test_the_search_area_rules_out_hypotheses_outside_it():

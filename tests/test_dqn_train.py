@@ -58,24 +58,22 @@ def test_act_is_greedy_at_eps_0_and_uniform_at_eps_1(small):
 
 
 def test_a_guide_takes_its_share_of_the_exploratory_actions(small):
-    from sourceseek_jax.agents.policy import memoryless
-
     cfg, net, params = small
     obs = jax.random.uniform(jax.random.key(2), (4000, observation.size(cfg.env)), minval=0.1)
-    guide = memoryless(lambda o, key: jnp.int32(5))  # always "-z"
+    always_down = lambda o: jnp.full(o.shape[:-1], 5, jnp.int32)  # noqa: E731  "-z"
     key = jax.random.key(3)
     plain = jax.jit(make_act(net))
+
+    def guided(share):
+        return jax.jit(make_act(net, explore_guide=share, guide_actions=always_down))
+
     # Every exploratory action is the guide's; none when greedy.
-    np.testing.assert_array_equal(jax.jit(make_act(net, guide, 1.0))(params, obs, key, 1.0), 5)
-    np.testing.assert_array_equal(
-        jax.jit(make_act(net, guide, 1.0))(params, obs, key, 0.0), plain(params, obs, key, 0.0)
-    )
+    np.testing.assert_array_equal(guided(1.0)(params, obs, key, 1.0), 5)
+    np.testing.assert_array_equal(guided(1.0)(params, obs, key, 0.0), plain(params, obs, key, 0.0))
     # A share of 0 is the plain epsilon-greedy act, draw for draw.
-    np.testing.assert_array_equal(
-        jax.jit(make_act(net, guide, 0.0))(params, obs, key, 1.0), plain(params, obs, key, 1.0)
-    )
+    np.testing.assert_array_equal(guided(0.0)(params, obs, key, 1.0), plain(params, obs, key, 1.0))
     # Half of them: the guide's action gets 1/2 + 1/2 * 1/7 of the draws, each other one 1/14.
-    counts = np.bincount(np.asarray(jax.jit(make_act(net, guide, 0.5))(params, obs, key, 1.0)), minlength=7) / 4000
+    counts = np.bincount(np.asarray(guided(0.5)(params, obs, key, 1.0)), minlength=7) / 4000
     assert counts[5] == pytest.approx(0.5 + 0.5 / 7, abs=0.03)
     assert np.all(np.abs(np.delete(counts, 5) - 0.5 / 7) < 0.02)
 
@@ -109,18 +107,16 @@ def test_greedy_acting_follows_the_guide_bonus():
     from sourceseek_jax.actions import NAMES
 
     from .test_baselines import BELIEF_CASES
-    from .test_networks import guided_networks
+    from .test_networks import guide_case
 
-    guided, plain, obs = guided_networks(100.0)
-    params = guided.init(jax.random.key(0), obs)
+    net, obs = guide_case()
+    params = net.init(jax.random.key(0), obs)
     key = jax.random.key(3)
     # A bonus far above any Q-value gap: the greedy action is the belief follower's.
-    greedy = jax.jit(make_act(guided))(params, obs, key, 0.0)
+    greedy = jax.jit(make_act(net, guide_bonus=100.0))(params, obs, key, 0.0)
     assert [NAMES[int(a)] for a in greedy] == [action for *_, action in BELIEF_CASES]
-    np.testing.assert_array_equal(
-        jax.jit(make_act(plain))(params, obs, key, 0.0), jnp.argmax(plain.apply(params, obs), -1)
-    )
+    np.testing.assert_array_equal(jax.jit(make_act(net))(params, obs, key, 0.0), jnp.argmax(net.apply(params, obs), -1))
     # Exploration is untouched: at eps 1 both draw the same uniform actions.
     np.testing.assert_array_equal(
-        jax.jit(make_act(guided))(params, obs, key, 1.0), jax.jit(make_act(plain))(params, obs, key, 1.0)
+        jax.jit(make_act(net, guide_bonus=100.0))(params, obs, key, 1.0), jax.jit(make_act(net))(params, obs, key, 1.0)
     )

@@ -22,6 +22,7 @@ LAYERS = [
     "sensing",
     "belief",
     "observation",
+    "guide",
     "reward",
     "physics",
     "env",

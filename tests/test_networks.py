@@ -23,42 +23,44 @@ def test_network_shapes_and_dueling(small):
     chex.assert_shape(duel.apply(p2, jnp.ones((3, observation.size(cfg.env)))), (3, 7))
 
 
-def guided_networks(bonus: float):
-    """(network with ``guide_bonus`` = ``bonus``, the same without, an observation per ``BELIEF_CASES`` row)."""
+def guide_case():
+    """(a network of a task with the onboard filter, an observation per ``BELIEF_CASES`` row)."""
     from sourceseek_jax.agents.dqn.networks import make_network
-    from sourceseek_jax.config import Config, EnvConfig, TrainConfig
+    from sourceseek_jax.config import Config, EnvConfig
 
     from .test_baselines import BELIEF_CASES, _belief_obs
 
     env = EnvConfig(num_trees=0, belief_particles=16)
-    guided = make_network(Config(env=env, train=TrainConfig(guide_bonus=bonus)))
     obs = jnp.stack([_belief_obs(env, bearing, trunk) for bearing, trunk, _ in BELIEF_CASES])
-    return guided, dataclasses.replace(guided, guide_bonus=0.0), obs
+    return make_network(Config(env=env)), obs
 
 
 def test_the_guide_bonus_picks_the_belief_followers_action_and_never_changes_q():
+    from sourceseek_jax import guide
     from sourceseek_jax.actions import NAMES
     from sourceseek_jax.agents.dqn.networks import make_policy, preferences
 
     from .test_baselines import BELIEF_CASES
 
-    guided, plain, obs = guided_networks(0.3)
+    net, obs = guide_case()
     guide_actions = [NAMES.index(action) for *_, action in BELIEF_CASES]  # -y, -x, +x
+    headings = guide.actions(net.env_config, obs)
+    assert headings.tolist() == guide_actions
+    assert int(guide.actions(net.env_config, obs[1])) == guide_actions[1]  # one unbatched observation
     q = jnp.zeros((3, 7)).at[:, 2].set(0.2)  # "+z" leads each row by 0.2
     want = q.at[jnp.arange(3), jnp.array(guide_actions)].add(0.3)
-    chex.assert_trees_all_close(preferences(guided, q, obs), want)
-    chex.assert_trees_all_close(preferences(guided, q[1], obs[1]), want[1])  # one unbatched observation
-    assert preferences(plain, q, obs) is q
-    # The network's own Q-values are the same with and without the bonus; the greedy action is not.
-    params = guided.init(jax.random.key(0), obs)
-    chex.assert_trees_all_equal(guided.apply(params, obs), plain.apply(params, obs))
-    q_net = plain.apply(params, obs)
+    chex.assert_trees_all_close(preferences(q, headings, 0.3), want)
+    chex.assert_trees_all_close(preferences(q[1], headings[1], 0.3), want[1])
+    assert preferences(q, headings, 0.0) is q
+    # The network's Q-values are its own; the greedy action with the bonus leaves the guide only for a lead.
+    params = net.init(jax.random.key(0), obs)
+    q_net = net.apply(params, obs)
     for i, o in enumerate(obs):
-        pick = int(make_policy(guided, params).act((), o, jax.random.key(0))[0])
+        pick = int(make_policy(net, params, 0.3).act((), o, jax.random.key(0))[0])
         best = int(jnp.argmax(q_net[i]))
         lead = float(q_net[i, best] - q_net[i, guide_actions[i]])
         assert pick == (guide_actions[i] if lead < 0.3 else best)
-        assert int(make_policy(plain, params).act((), o, jax.random.key(0))[0]) == best
+        assert int(make_policy(net, params).act((), o, jax.random.key(0))[0]) == best
 
 
 def test_a_guide_bonus_needs_the_onboard_filter():

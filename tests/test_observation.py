@@ -70,7 +70,8 @@ def test_every_term_has_its_documented_size():
     cfg = dataclasses.replace(CFG, depth_elevations=2)
     sizes = {t.name: t.size(cfg) for t in observation.TERMS}
     assert sizes["depth"] == 16 and sizes["action_history"] == 21
-    assert sizes["position"] == 0 and sizes["belief"] == 0  # off unless asked for
+    assert sizes["position"] == 0 and sizes["belief_offset"] == sizes["belief_spread"] == 0  # off unless asked for
+    assert sizes["probe_gains"] == 0
     on = dataclasses.replace(cfg, observe_position=True, belief_particles=16)
     assert observation.size(on) == observation.size(cfg) + 3 + 4
 
@@ -78,7 +79,7 @@ def test_every_term_has_its_documented_size():
 @pytest.mark.parametrize("term", observation.TERMS, ids=lambda t: t.name)
 def test_each_term_reaches_the_network(term):
     """Changing any one term's slice changes the network's input (every term on)."""
-    cfg = dataclasses.replace(CFG, observe_position=True, belief_particles=16, belief_map=True)
+    cfg = dataclasses.replace(CFG, observe_position=True, belief_particles=16, belief_steering=True, belief_map=True)
     obs = jnp.full((observation.size(cfg),), 0.5)
     bumped = obs.at[observation.layout(cfg)[term.name]].set(0.25)
     a = observation.network_inputs(cfg, obs)

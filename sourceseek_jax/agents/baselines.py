@@ -11,7 +11,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from sourceseek_jax import belief as belief_lib
-from sourceseek_jax import observation, steering
+from sourceseek_jax import guide, observation, steering
 from sourceseek_jax.actions import HORIZONTAL, NUM_ACTIONS
 from sourceseek_jax.agents.policy import FunctionPolicy, memoryless
 from sourceseek_jax.config import EnvConfig, spawn_bound
@@ -337,30 +337,21 @@ def particle_filter_policy(
 
 
 def belief_policy(config: EnvConfig) -> FunctionPolicy:
-    """Flies the free horizontal action that closes most of the gap to the onboard filter's estimate;
-    with ``belief_steering``, the one that trades that against what a reading ahead would tell.
+    """Flies the guide's action (``sourceseek_jax.guide``): the free horizontal action that closes most of
+    the gap to the onboard filter's estimate; with ``belief_steering``, the one that trades that against
+    what a reading ahead would tell.
 
-    Memoryless: it reads the ``belief`` term of the observation (the env
-    keeps the filter, ``belief_particles`` > 0), so it sees exactly what the
-    agent sees, and avoids trunks as the oracle does.  With
-    ``belief_steering`` the term holds the filter's ``probe_gains`` and it
-    steers as the ``particle_filter`` searcher does (``steering.seeking``),
-    with the onboard filter.  It is the guide of
-    ``TrainConfig.explore_guide``: exploration that searches instead of
-    wandering.
+    Memoryless: it reads the ``belief_offset`` and ``probe_gains`` terms of
+    the observation (the env keeps the filter, ``belief_particles`` > 0), so
+    it sees exactly what the agent sees, and avoids trunks as the oracle does.
+    With ``belief_steering`` it steers as the ``particle_filter`` searcher
+    does (``steering.seeking``), with the onboard filter.  Guided exploration
+    (``TrainConfig.explore_guide``) takes the same action: exploration that
+    searches instead of wandering.
     """
     if not config.belief_particles:
-        raise ValueError("belief_policy reads the belief observation term: belief_particles must be > 0")
-    lay = observation.layout(config)
-    horizontal = jnp.asarray(HORIZONTAL)
-
-    def act(obs, key):
-        term = obs[lay["belief"]]  # the offset to the estimate, its spread, and maybe the gains
-        free = free_headings(obs, config)
-        slot = steering.seeking(term[:2], term[4:], free) if config.belief_steering else steering.toward(term[:2], free)
-        return horizontal[slot].astype(jnp.int32)
-
-    return memoryless(act)
+        raise ValueError("belief_policy reads the belief observation terms: belief_particles must be > 0")
+    return memoryless(lambda obs, key: guide.actions(config, obs))
 
 
 def oracle_policy(config: EnvConfig) -> FunctionPolicy:

@@ -8,8 +8,8 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from sourceseek_jax import guide
 from sourceseek_jax import replay as replay_lib
-from sourceseek_jax.agents.dqn.networks import guide_bonus
 from sourceseek_jax.config import TrainConfig
 
 
@@ -47,7 +47,10 @@ def make_loss(cfg: TrainConfig, network) -> Callable:
     """``loss(params, target_params, batch) -> (loss, mean Q of the actions taken)``.
 
     The weighted mean over the batch of the Huber (or squared) TD error;
-    samples of weight 0 (``replay.Batch.weight``) do not count.
+    samples of weight 0 (``replay.Batch.weight``) do not count.  With
+    ``cfg.guide_bonus``, the bootstrap action is picked as acting picks one
+    (``networks.preferences``), with the bonus on the guide's action of each
+    bootstrap observation.
     """
 
     def loss(params, target_params, batch: replay_lib.Batch):
@@ -56,7 +59,9 @@ def make_loss(cfg: TrainConfig, network) -> Callable:
         next_target = network.apply(target_params, batch.next_obs)
         next_online = network.apply(params, batch.next_obs) if cfg.double_dqn else next_target
         # The guide's bonus on each bootstrap observation, to pick its action as acting does.
-        next_bonus = guide_bonus(network, batch.next_obs) if network.guide_bonus else None
+        next_bonus = None
+        if cfg.guide_bonus:
+            next_bonus = guide.bonus(guide.actions(network.env_config, batch.next_obs), cfg.guide_bonus)
         target = jax.lax.stop_gradient(
             td_targets(batch.reward, batch.discount, next_target, next_online, cfg.double_dqn, next_bonus)
         )

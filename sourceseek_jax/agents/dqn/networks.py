@@ -6,8 +6,8 @@ observation (``observation.network_inputs``: the signal history and the
 drone's own state; the seed ``hstack``s the signal after its conv trunk), and
 dense layers 512 -> 64 -> 7 give the Q-values (the seed's fc4-fc6).  Every
 greedy choice (acting, the TD target's bootstrap action, the policy) maximises
-``preferences``: the Q-values plus an optional bonus on the ``belief``
-searcher's heading (``TrainConfig.guide_bonus``).
+``preferences``: the Q-values plus an optional bonus on the guide's heading
+(``sourceseek_jax.guide``, ``TrainConfig.guide_bonus``).
 """
 
 from __future__ import annotations
@@ -18,9 +18,8 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from sourceseek_jax import observation
+from sourceseek_jax import guide, observation
 from sourceseek_jax.actions import NUM_ACTIONS
-from sourceseek_jax.agents.baselines import belief_policy
 from sourceseek_jax.agents.policy import FunctionPolicy, memoryless
 from sourceseek_jax.config import Config, EnvConfig
 
@@ -71,8 +70,6 @@ class QNetwork(nn.Module):
       hidden: widths of the dense layers after the concatenation (seed: 512, 64).
       dueling: split the head into value and advantage streams.
       layer_norm: layer norm after each dense layer.
-      guide_bonus: added to the guide's action when choosing one, never to the
-        Q-values the network returns (``preferences``).
     """
 
     env_config: EnvConfig
@@ -80,7 +77,6 @@ class QNetwork(nn.Module):
     hidden: Sequence[int] = (512, 64)
     dueling: bool = False
     layer_norm: bool = False
-    guide_bonus: float = 0.0
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
@@ -108,36 +104,28 @@ def make_network(config: Config) -> QNetwork:
         hidden=t.hidden,
         dueling=t.dueling,
         layer_norm=t.layer_norm,
-        guide_bonus=t.guide_bonus,
     )
 
 
-def guide_bonus(network: QNetwork, obs: jax.Array) -> jax.Array:
-    """(..., A): ``network.guide_bonus`` on the ``belief`` searcher's action for each observation ``obs`` (..., obs).
-
-    That action is the free horizontal heading that closes most of the gap to
-    the onboard filter's estimate (``agents.baselines.belief_policy``), read
-    from the observation itself.
-    """
-    guide = belief_policy(network.env_config)
-    action = jnp.vectorize(lambda o: guide.act((), o, None)[0], signature="(n)->()")(obs)
-    return network.guide_bonus * jax.nn.one_hot(action, NUM_ACTIONS)
-
-
-def preferences(network: QNetwork, q: jax.Array, obs: jax.Array) -> jax.Array:
-    """What every greedy choice maximises: the Q-values ``q`` (..., A) of ``obs``, plus ``guide_bonus``.
+def preferences(q: jax.Array, guide_actions: jax.Array | None, bonus: float) -> jax.Array:
+    """What every greedy choice maximises: the Q-values ``q`` (..., A) plus ``bonus`` on the guide's action
+    of each observation (``guide_actions`` (...), ``guide.actions``; unused when ``bonus`` is 0).
 
     The bonus only picks actions (acting, validating, evaluating, and the
     bootstrap action of the TD target): the network learns and reports
     Q-values without it, so the agent leaves the guide's heading where it has
     learned that another action is worth more than the bonus.  With
-    ``guide_bonus`` 0 this is ``q`` itself.
+    ``bonus`` 0 this is ``q`` itself.
     """
-    return q + guide_bonus(network, obs) if network.guide_bonus else q
+    return q + guide.bonus(guide_actions, bonus) if bonus else q
 
 
-def make_policy(network: QNetwork, params) -> FunctionPolicy:
-    """The greedy agent as a policy: the action of the largest Q-value (with the guide's bonus, ``preferences``)."""
-    return memoryless(
-        lambda obs, key: jnp.argmax(preferences(network, network.apply(params, obs), obs)).astype(jnp.int32)
-    )
+def make_policy(network: QNetwork, params, guide_bonus: float = 0.0) -> FunctionPolicy:
+    """The greedy agent as a policy: the action of the largest Q-value, with ``guide_bonus`` on the guide's
+    action (``preferences``; ``TrainConfig.guide_bonus``)."""
+
+    def act(obs, key):
+        guide_actions = guide.actions(network.env_config, obs) if guide_bonus else None
+        return jnp.argmax(preferences(network.apply(params, obs), guide_actions, guide_bonus)).astype(jnp.int32)
+
+    return memoryless(act)

@@ -19,15 +19,14 @@ import optax
 from flax import struct
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from sourceseek_jax import hostdevices, observation
+from sourceseek_jax import guide, hostdevices, observation
 from sourceseek_jax import replay as replay_lib
 from sourceseek_jax import reward as reward_lib
 from sourceseek_jax import sharding as sharding_lib
 from sourceseek_jax.actions import NUM_ACTIONS
-from sourceseek_jax.agents.baselines import belief_policy
 from sourceseek_jax.agents.dqn.losses import make_loss
-from sourceseek_jax.agents.dqn.networks import QNetwork, make_network, preferences
-from sourceseek_jax.agents.policy import Policy
+from sourceseek_jax.agents.dqn.networks import QNetwork, make_network, make_policy, preferences
+from sourceseek_jax.agents.policy import FunctionPolicy
 from sourceseek_jax.config import Config, TrainConfig
 from sourceseek_jax.env import EnvState, SourceSeekEnv
 from sourceseek_jax.wrappers import AutoResetVecEnv
@@ -82,25 +81,31 @@ def soft_update(target: dict, online: dict, tau: float) -> dict:
 
 
 # Factories ---------------------------------------------------------------------
-def make_act(network: QNetwork, guide: Policy | None = None, guide_share: float = 0.0) -> Callable:
+def make_act(
+    network: QNetwork, guide_bonus: float = 0.0, explore_guide: float = 0.0, guide_actions: Callable | None = None
+) -> Callable:
     """``act(params, obs, key, eps) -> actions``: epsilon-greedy over a batch.
 
-    With a memoryless ``guide`` policy, ``guide_share`` of the exploratory
-    actions are the guide's instead of uniform ones (``explore_guide``).
+    The guide's action of each observation (``guide_actions(obs)``, default
+    ``guide.actions`` of the network's observation) is computed once and
+    serves twice: ``guide_bonus`` on it when choosing greedily
+    (``networks.preferences``), and ``explore_guide`` of the exploratory
+    actions are it instead of uniform ones.
     """
-    guided = guide is not None and guide_share > 0
+    guided = explore_guide > 0
+    if guide_actions is None:
+        guide_actions = functools.partial(guide.actions, network.env_config)
 
     def act(params, obs, key, eps):
-        greedy = jnp.argmax(preferences(network, network.apply(params, obs), obs), axis=-1)
+        heading = guide_actions(obs) if guide_bonus or guided else None
+        greedy = jnp.argmax(preferences(network.apply(params, obs), heading, guide_bonus), axis=-1)
         k_explore, k_random = jax.random.split(key)
         explore = jax.random.uniform(k_explore, greedy.shape) < eps
         random_actions = jax.random.randint(k_random, greedy.shape, 0, NUM_ACTIONS)
         if guided:
-            k_share, k_guide = jax.random.split(jax.random.fold_in(key, 1))
-            keys = jax.random.split(k_guide, greedy.shape[0])
-            guide_actions = jax.vmap(lambda o, k: guide.act((), o, k)[0])(obs, keys)
-            use_guide = jax.random.uniform(k_share, greedy.shape) < guide_share
-            random_actions = jnp.where(use_guide, guide_actions, random_actions)
+            k_share = jax.random.split(jax.random.fold_in(key, 1))[0]
+            use_guide = jax.random.uniform(k_share, greedy.shape) < explore_guide
+            random_actions = jnp.where(use_guide, heading, random_actions)
         return jnp.where(explore, random_actions, greedy).astype(jnp.int32)
 
     return act
@@ -137,8 +142,7 @@ def make_iteration(
     ``sample`` draws the batches (``sharding.sampler`` gives the per-device one).
     """
     cfg = config.train
-    guide = belief_policy(config.env) if cfg.explore_guide > 0 else None
-    act = make_act(network, guide, cfg.explore_guide)
+    act = make_act(network, cfg.guide_bonus, cfg.explore_guide)
     update = make_update_step(cfg, network, optimizer)
 
     def learn(train: TrainState, replay: replay_lib.ReplayState, key: jax.Array):
@@ -201,6 +205,10 @@ class Trainer:
     run_epoch: Callable  # Carry -> (Carry, epoch metrics)
     train: Callable  # key -> (Carry, per-epoch metrics)
     mesh: Mesh | None = None  # devices the world axis is split over; None: default placement
+
+    def policy(self, params) -> FunctionPolicy:
+        """The greedy agent of ``params`` as a policy, choosing as training acts (``guide_bonus`` included)."""
+        return make_policy(self.network, params, self.config.train.guide_bonus)
 
     def shardings(self, carry):
         """Where each leaf of ``carry`` lives (None without a mesh)."""
