@@ -15,7 +15,6 @@ The worlds of each split, the rollouts and the rows come from ``heldout``.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -25,11 +24,25 @@ import numpy as np
 
 from sourceseek_jax import pairing
 from sourceseek_jax.agents.baselines import baseline_policies
-from sourceseek_jax.agents.policy import Policy
-from sourceseek_jax.config import RANGE_FIELDS, EnvConfig, as_range
+from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.env import SourceSeekEnv
 from sourceseek_jax.files import write_atomic
-from sourceseek_jax.heldout import SPLITS, eval_keys, evaluate_policies, fly_all
+from sourceseek_jax.heldout import eval_keys, evaluate_policies, fly_all
+from sourceseek_jax.run_command import (
+    add_policies_flag,
+    add_progress_flag,
+    add_run_flags,
+    add_world_flags,
+    agent_policies,
+    flying_policies,
+    load_checked_run,
+    parse_run_args,
+    pick,
+    pinned_worlds,
+    policy_names,
+    requested_worlds,
+    world_overrides,
+)
 
 PROG = "evaluate"
 SCHEMA_VERSION = 3  # 3: per_world records, found_by, paired
@@ -46,22 +59,6 @@ SWEEPS = {
 
 #: The deadlines, seconds, at which the share of worlds found is printed and kept.
 DEADLINES_S = (15.0, 30.0, 60.0, 120.0)
-
-
-def hardest_corner(task: EnvConfig) -> dict:
-    """Every range of ``task`` at its hardest end: the most noise, the strongest dimming (the least
-    attenuation factor), the fastest walker and the largest arena."""
-    noise, attenuation, speed, arena = (as_range(getattr(task, f)) for f in RANGE_FIELDS)
-    return {
-        "signal_noise_std": noise[1],
-        "los_attenuation": attenuation[0],
-        "source_speed_mps": speed[1],
-        "arena_size_m": arena[1],
-    }
-
-
-#: ``--worlds NAME``: named sets of worlds, each the run's task with some world fields pinned.
-WORLD_SETS = {"hardest": hardest_corner}
 
 
 #: The figures of a row that ``seed_spread`` gives a mean and a spread of.
@@ -176,131 +173,6 @@ def format_sweep(sweep: dict) -> str:
     return "\n".join(lines)
 
 
-def agent_policies(run, seeds: int) -> dict[str, Policy]:
-    """The greedy agent of each seed: ``agent``, or ``agent/seed<i>`` for a ``--num-seeds`` run."""
-    if seeds == 1:
-        return {"agent": run.policy(0)}
-    return {f"agent/seed{i}": run.policy(i) for i in range(seeds)}
-
-
-def _pick(policies: dict, wanted: list[str]) -> dict:
-    """The policies named in ``wanted`` (``agent`` stands for every seed's agent), in their own order."""
-    return {n: p for n, p in policies.items() if n.split("/")[0] in wanted}
-
-
-def add_world_flags(parser) -> None:
-    """The world overrides of every command that flies a run (``--signal-noise-std 0.1``, ...)."""
-    from sourceseek_jax.cli import add_config_flags
-
-    worlds = parser.add_argument_group("worlds (a flag not given keeps the run's own value, in its config.json)")
-    worlds.add_argument(
-        "--worlds",
-        choices=tuple(WORLD_SETS),
-        default=None,
-        help="a named set of worlds: hardest = every range of the run's task at its hardest end (the most noise, "
-        "the strongest dimming, the fastest walker, the largest arena); world flags given too win",
-    )
-    add_config_flags(
-        worlds, EnvConfig, EnvConfig(), "env", skip=("num_envs", "scene_path"), default_text="the run's own value"
-    )
-
-
-def add_policies_flag(parser, default: str, default_text: str) -> None:
-    """``--policies`` (``--policy`` is its older spelling): a comma-separated list of ``policy_names``."""
-    parser.add_argument(
-        "--policies",
-        "--policy",
-        dest="policies",
-        default=default,
-        help=f"comma-separated policies, of: {', '.join(policy_names())} (default: {default_text})",
-    )
-
-
-def add_progress_flag(parser) -> None:
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar (it goes to stderr)")
-
-
-def world_overrides(args) -> dict:
-    """The ``EnvConfig`` fields the world flags of ``add_world_flags`` set (not ``--worlds``)."""
-    return {k.split(".", 1)[1]: v for k, v in vars(args).items() if k.startswith("env.")}
-
-
-def world_set(args, task: EnvConfig) -> dict:
-    """The fields ``--worlds`` pins in ``task``'s worlds (none without it)."""
-    return WORLD_SETS[args.worlds](task) if getattr(args, "worlds", None) else {}
-
-
-def requested_worlds(args, task: EnvConfig) -> dict:
-    """The world fields the command pins in ``task``'s worlds: ``--worlds``' set, then the world flags given,
-    which win."""
-    return {**world_set(args, task), **world_overrides(args)}
-
-
-def pinned_worlds(task: EnvConfig, overrides: dict) -> tuple[EnvConfig, dict]:
-    """``task``'s worlds with ``overrides`` applied, and the overrides in full.
-
-    A run's ``num_trees`` trunks stand in its largest arena, and a smaller
-    world keeps those inside it.  So an arena pinned no larger than that
-    (``--arena-size-m 40`` on a run drawn from 30-100 m) keeps the task's
-    density, as the world of that side the task draws does: ``num_trees``
-    scales with the area, unless it is given too.  A larger arena spreads the
-    run's trunks over it.  A ``ValueError`` names a value that does not fit.
-    """
-    overrides = dict(overrides)
-    if "arena_size_m" in overrides and "num_trees" not in overrides:
-        side = dataclasses.replace(task, arena_size_m=overrides["arena_size_m"]).largest_arena_m
-        if side < task.largest_arena_m:
-            overrides["num_trees"] = round(task.num_trees * (side / task.largest_arena_m) ** 2)
-    return dataclasses.replace(task, **overrides), overrides
-
-
-def policy_names() -> list[str]:
-    """``agent`` and every searcher's name (``belief`` flies only where the run keeps an onboard filter)."""
-    return ["agent", *baseline_policies(EnvConfig(num_trees=0, belief_particles=1))]
-
-
-def add_run_flags(parser, split_help: str) -> None:
-    """The flags of every command that flies a run: ``--run``, ``--checkpoint``, ``--split``, ``--eval-seed``."""
-    parser.add_argument("--run", required=True, help="run directory with checkpoints")
-    parser.add_argument(
-        "--checkpoint",
-        choices=("latest", "best"),
-        default="latest",
-        help="the newest checkpoint (default), or the one of the epoch with the best validation success",
-    )
-    parser.add_argument("--split", choices=tuple(SPLITS), default="val", help=split_help)
-    parser.add_argument("--eval-seed", type=int, default=0, help="seed of the held-out worlds (default: 0)")
-
-
-def chosen_policies(text: str, flag: str) -> list[str]:
-    """The policy names of a comma-separated ``flag``; a ``UsageError`` for an unknown one."""
-    from sourceseek_jax.errors import UsageError
-
-    names = policy_names()
-    wanted = [n.strip() for n in text.split(",") if n.strip()]
-    unknown = [n for n in wanted if n not in names]
-    if unknown or not wanted:
-        given = unknown[0] if unknown else "(none)"
-        raise UsageError(f"{flag}: unknown policy {given}; allowed: {', '.join(names)}")
-    return wanted
-
-
-def load_checked_run(args):
-    """The run of ``--run``, its worlds with the world flags applied and those overrides in full
-    (``pinned_worlds``); a ``UsageError`` for a non-run."""
-    from sourceseek_jax.checkpoint import BEST, LATEST
-    from sourceseek_jax.errors import UsageError
-    from sourceseek_jax.runs import load_run
-
-    run_dir = Path(args.run)
-    if not (run_dir / LATEST).is_dir():
-        raise UsageError(f"--run {run_dir}: no {LATEST} directory there")
-    if args.checkpoint == "best" and not (run_dir / BEST).is_dir():
-        raise UsageError(f"--checkpoint best: {run_dir} has no {BEST}/ (it never validated: --eval-every 0)")
-    run = load_run(run_dir, best=args.checkpoint == "best")
-    return (run, *pinned_worlds(run.config.env, requested_worlds(args, run.config.env)))
-
-
 def build_parser(prog: str = "python -m sourceseek_jax.evaluate"):
     """The evaluate command's flags; ``prog`` is the command as the user typed it."""
     from sourceseek_jax.cli import Parser
@@ -334,10 +206,7 @@ def main(argv=None, prog: str = "python -m sourceseek_jax.evaluate") -> int:
     hostdevices.configure_cache()  # before anything compiles
     parser = build_parser(prog)
     try:
-        args = parser.parse_args(argv)
-        if args.episodes < 1:
-            raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
-        wanted = chosen_policies(args.policies, "--policies")
+        args, wanted = parse_run_args(parser, argv)
         if args.out is not None:
             _check_out(Path(args.out))
         run, env_config, overrides = load_checked_run(args)
@@ -383,7 +252,7 @@ def main(argv=None, prog: str = "python -m sourceseek_jax.evaluate") -> int:
         return 0
 
     report = Path(args.out) if args.out else run_dir / "eval.json"
-    policies = {**agents, **_pick(baseline_policies(env_config, task), wanted)}
+    policies = flying_policies(run, env_config, wanted, seeds)
     label = None if args.no_progress else "flying"
     rows = evaluate_policies(env_config, policies, args.episodes, args.eval_seed, args.split, task, progress=label)
     print(format_table(rows))
@@ -474,7 +343,7 @@ def run_sweep(
     collision: dict = {}
     per_seed: dict = {}
     for value, cfg in configs.items():
-        policies = {**agents, **_pick(baseline_policies(cfg, task), wanted)}
+        policies = {**agents, **pick(baseline_policies(cfg, task), wanted)}
         label = f"{field}={value:g}" if progress else None
         rows = evaluate_policies(cfg, policies, episodes, eval_seed, split, task, progress=label)
         if len(agents) > 1:

@@ -85,7 +85,7 @@ def world_frames(env_config, world, traces: dict, gl: bool) -> list[np.ndarray]:
 def build_parser(prog: str = "python -m sourceseek_jax.render"):
     """The render command's flags; ``prog`` is the command as the user typed it."""
     from sourceseek_jax.cli import Parser
-    from sourceseek_jax.evaluate import add_policies_flag, add_progress_flag, add_run_flags, add_world_flags
+    from sourceseek_jax.run_command import add_policies_flag, add_progress_flag, add_run_flags, add_world_flags
 
     parser = Parser(prog=prog, description=__doc__.splitlines()[0])
     add_run_flags(parser, "held-out worlds of this split (default: val)")
@@ -103,17 +103,14 @@ def main(argv=None, prog: str = "python -m sourceseek_jax.render") -> int:
     from sourceseek_jax import hostdevices
     from sourceseek_jax.checkpoint import CheckpointError
     from sourceseek_jax.errors import UsageError, report
-    from sourceseek_jax.evaluate import chosen_policies, load_checked_run
+    from sourceseek_jax.run_command import load_checked_run, parse_run_args
 
     hostdevices.configure_cache()  # before anything compiles
     parser = build_parser(prog)
     try:
-        args = parser.parse_args(argv)
-        if args.episodes < 1:
-            raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
+        args, wanted = parse_run_args(parser, argv)
         if not args.fps > 0:
             raise UsageError(f"--fps must be > 0, got {args.fps}")
-        wanted = chosen_policies(args.policies, "--policies")
         if args.out:
             _check_out(Path(args.out), "--out", FORMATS)
         if args.viewer:
@@ -132,16 +129,15 @@ def main(argv=None, prog: str = "python -m sourceseek_jax.render") -> int:
 def _render(args, run, env_config, wanted: list[str]) -> int:
     import jax
 
-    from sourceseek_jax.agents.baselines import baseline_policies
     from sourceseek_jax.env import SourceSeekEnv
-    from sourceseek_jax.evaluate import agent_policies
     from sourceseek_jax.frames import gl_reason
     from sourceseek_jax.heldout import eval_keys, fly_all
+    from sourceseek_jax.run_command import flying_policies
     from sourceseek_jax.scene import write_world_mjcf
 
     task = run.config.env  # what the drone and the searchers were built for: overrides move the world only
-    available = {**agent_policies(run, 1), **baseline_policies(env_config, task)}
-    policies = {n: available[n] for n in wanted}
+    chosen = flying_policies(run, env_config, wanted)
+    policies = {n: chosen[n] for n in wanted}  # the columns in the order asked for
     env = SourceSeekEnv(env_config, task)
     keys = eval_keys(args.split, args.eval_seed, args.episodes)
     worlds = jax.device_get(jax.jit(jax.vmap(env.reset))(keys))

@@ -218,36 +218,36 @@ def test_best_of_a_run_that_never_validated_is_one_line_and_exit_2(tiny_run, tmp
 
 
 def test_the_hardest_corner_is_every_range_at_its_hard_end():
-    from sourceseek_jax import evaluate
+    from sourceseek_jax import evaluate, run_command
     from sourceseek_jax.config import default_config
 
     task = default_config().env
-    assert evaluate.hardest_corner(task) == {
+    assert run_command.hardest_corner(task) == {
         "signal_noise_std": 0.15,
         "los_attenuation": 0.6,
         "source_speed_mps": 1.2,
         "arena_size_m": 100.0,
     }
     args = evaluate.build_parser().parse_args(["--run", "r", "--worlds", "hardest", "--signal-noise-std", "0.1"])
-    worlds, overrides = evaluate.pinned_worlds(task, evaluate.requested_worlds(args, task))
+    worlds, overrides = run_command.pinned_worlds(task, run_command.requested_worlds(args, task))
     assert worlds.signal_noise_std == (0.1, 0.1)  # a flag given too wins
     assert worlds.los_attenuation == (0.6, 0.6) and worlds.arena_size_m == (100.0, 100.0)
     assert worlds.num_trees == task.num_trees  # the largest arena keeps every trunk
 
 
 def test_a_pinned_arena_keeps_the_runs_trunk_density():
-    from sourceseek_jax import evaluate
+    from sourceseek_jax import evaluate, run_command
     from sourceseek_jax.config import EnvConfig
 
     task = EnvConfig(arena_size_m=(30.0, 100.0), num_trees=120)  # 120 trunks stand in the 100 m arena
-    worlds, overrides = evaluate.pinned_worlds(task, {"arena_size_m": (40.0, 40.0)})
+    worlds, overrides = run_command.pinned_worlds(task, {"arena_size_m": (40.0, 40.0)})
     assert worlds.arena_size_m == (40.0, 40.0) and worlds.num_trees == 19  # 120 * 0.4^2 = 19.2
     assert overrides == {"arena_size_m": (40.0, 40.0), "num_trees": 19}  # what eval.json reports
-    assert evaluate.pinned_worlds(task, {"arena_size_m": (50.0, 60.0)})[0].num_trees == 43  # by the largest
-    assert evaluate.pinned_worlds(task, {"arena_size_m": (40.0, 40.0), "num_trees": 5})[0].num_trees == 5  # given
-    assert evaluate.pinned_worlds(task, {"signal_noise_std": (0.1, 0.1)})[0].num_trees == 120
+    assert run_command.pinned_worlds(task, {"arena_size_m": (50.0, 60.0)})[0].num_trees == 43  # by the largest
+    assert run_command.pinned_worlds(task, {"arena_size_m": (40.0, 40.0), "num_trees": 5})[0].num_trees == 5  # given
+    assert run_command.pinned_worlds(task, {"signal_noise_std": (0.1, 0.1)})[0].num_trees == 120
     # A larger arena than the run's spreads its trunks: the default task's 40 over 100 m.
-    assert evaluate.pinned_worlds(EnvConfig(), {"arena_size_m": (100.0, 100.0)})[0].num_trees == 40
+    assert run_command.pinned_worlds(EnvConfig(), {"arena_size_m": (100.0, 100.0)})[0].num_trees == 40
     # The sweep pins each of its values the same way.
     assert [evaluate._replaced(task, {"arena_size_m": v}, "arena").num_trees for v in (40.0, 60.0, 100.0)] == [
         19,

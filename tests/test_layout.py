@@ -41,6 +41,7 @@ LAYERS = [
     "checkpoint",
     "runs",
     "cli",
+    "run_command",
     "plots",
     "scene",
     "frames",
