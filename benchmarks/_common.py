@@ -33,7 +33,7 @@ def time_epoch(trainer, carry, repeats: int = 3) -> tuple[float, float]:
     """(cold compile s, best epoch s over ``repeats``) of ``trainer``'s epoch as ``train.py`` compiles it,
     started from ``carry`` (one untimed epoch first: it also puts data into the replay)."""
     started = time.perf_counter()
-    epoch = trainer.compile_epoch(carry)
+    epoch = trainer.placement.compile_epoch(trainer.run_epoch, carry)
     compile_s = time.perf_counter() - started
     carry, _ = epoch(carry)
     jax.block_until_ready(carry)

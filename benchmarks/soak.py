@@ -78,8 +78,8 @@ def main(argv=None):
     )
     mesh = make_mesh(args.devices) if args.devices else auto_mesh(args.num_envs, config.train.batch_size)
     trainer = make_train(config, mesh)
-    carry = trainer.init_placed(trainer.root_key())
-    epoch = trainer.compile_epoch(carry)
+    carry = trainer.placement.init(trainer.init, trainer.root_key())
+    epoch = trainer.placement.compile_epoch(trainer.run_epoch, carry)
     steps_per_epoch = args.num_envs * config.train.iterations_per_epoch
     print(machine_line())
     print(command_line())

@@ -53,7 +53,7 @@ def measure(num_envs: int, iterations: int, learn: bool, devices: int, repeats: 
     )
     config = Config(env=env, train=train)
     trainer = make_train(config, make_mesh(devices) if devices > 1 else None)
-    carry = trainer.init_placed(trainer.root_key())
+    carry = trainer.placement.init(trainer.init, trainer.root_key())
     compile_s, best = time_epoch(trainer, carry, repeats)
     return {
         "preset": preset,

@@ -13,7 +13,7 @@ damaged afterwards fails to read or to match its digest, and ``restore``
 falls back to the newest older step that is intact, with a warning.
 
 A checkpoint holds whole arrays, not per-device shards, so it restores on any
-device or process count (``Trainer.place`` lays it out again).
+device or process count (``Trainer.placement.put`` lays it out again).
 """
 
 from __future__ import annotations

@@ -14,13 +14,16 @@ Host devices on CPU must be chosen before JAX starts (``hostdevices``).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+from collections.abc import Callable
 
 import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
+from sourceseek_jax import hostdevices
 from sourceseek_jax import replay as replay_lib
 from sourceseek_jax.wrappers import WORLDS
 
@@ -66,23 +69,63 @@ def check_divisible(mesh: Mesh, num_envs: int, batch_size: int) -> None:
         )
 
 
-def carry_shardings(carry, mesh: Mesh, seed_axis: bool = False):
-    """Shardings of a training ``Carry`` (arrays or shape structs).
+def replicated(tree):
+    """A ``PartitionSpec`` tree for ``tree``: every leaf replicated (parameters, keys, counters)."""
+    return jax.tree.map(lambda _: P(), tree)
 
-    World-state leaves are split on their world axis (the first, after the
-    seed axis of a ``--num-seeds`` batch), the replay's per-world arrays on
-    their second; everything else is replicated.
-    """
+
+def split_on_worlds(tree, seed_axis: bool = False):
+    """A ``PartitionSpec`` tree for ``tree``: every leaf split on its world axis, the first (after the seed
+    axis of a ``--num-seeds`` batch)."""
     lead = (None,) if seed_axis else ()
-    replicated = NamedSharding(mesh, P())
-    worlds0 = NamedSharding(mesh, P(*lead, WORLDS))
-    return carry.replace(
-        train=jax.tree.map(lambda _: replicated, carry.train),
-        replay=jax.tree.map(lambda spec: NamedSharding(mesh, P(*lead, *spec)), replay_specs(carry.replay)),
-        env=jax.tree.map(lambda _: worlds0, carry.env),
-        key=replicated,
-        iteration=replicated,
-    )
+    return jax.tree.map(lambda _: P(*lead, WORLDS), tree)
+
+
+def replay_columns(state: replay_lib.ReplayState, seed_axis: bool = False) -> replay_lib.ReplayState:
+    """A ``PartitionSpec`` tree for a replay: its world columns split, its counters replicated."""
+    lead = (None,) if seed_axis else ()
+    return jax.tree.map(lambda spec: P(*lead, *spec), replay_specs(state))
+
+
+@dataclasses.dataclass(frozen=True)
+class Placement:
+    """Where a run's carry lives and how its programs are compiled there: the one home of placement.
+
+    ``specs`` is the learner's layout of its carry (a ``PartitionSpec`` tree for
+    a carry of arrays or shape structs, built from ``replicated``,
+    ``split_on_worlds`` and ``replay_columns``); without a ``mesh`` everything
+    keeps JAX's default placement.  The training loop builds a carry with
+    ``init``, moves a restored one with ``put`` and runs ``compile_epoch``'s
+    program, never naming the carry's fields.
+    """
+
+    mesh: Mesh | None
+    specs: Callable
+
+    def shardings(self, carry):
+        """Where each leaf of ``carry`` lives (None without a mesh)."""
+        if self.mesh is None:
+            return None
+        return jax.tree.map(lambda spec: NamedSharding(self.mesh, spec), self.specs(carry))
+
+    def put(self, carry):
+        """``carry`` (a restored checkpoint, say) moved onto the mesh."""
+        return carry if self.mesh is None else put(carry, self.shardings(carry))
+
+    def init(self, init: Callable, key: jax.Array):
+        """``init(key)`` compiled and laid out over the mesh."""
+        abstract = jax.eval_shape(init, key)
+        return jax.jit(init, out_shardings=self.shardings(abstract))(key)
+
+    def compile_epoch(self, run_epoch: Callable, carry) -> Callable:
+        """``run_epoch`` (carry -> (carry, metrics)) compiled for ``carry``'s layout with the training's compiler
+        options; the carry is donated, the metrics replicated."""
+        options = hostdevices.compiler_options() or None
+        if self.mesh is None:
+            return jax.jit(run_epoch, donate_argnums=0).lower(carry).compile(options)
+        sh = self.shardings(carry)
+        fn = jax.jit(run_epoch, in_shardings=(sh,), out_shardings=(sh, NamedSharding(self.mesh, P())), donate_argnums=0)
+        return fn.lower(carry).compile(options)
 
 
 def put(tree, shardings):

@@ -60,7 +60,7 @@ def make_validation(trainer: Trainer):
     """
     cfg = trainer.config
     episodes = cfg.train.eval_episodes
-    mesh = trainer.mesh
+    mesh = trainer.placement.mesh
 
     def rates(params):
         keys = eval_keys("val", 0, episodes)
@@ -96,12 +96,12 @@ def epoch_record(trainer: Trainer, epoch: int, metrics: dict, seconds: float) ->
     per_episode = np.maximum(episodes, 1.0)
 
     env_steps = iterations * cfg.env.num_envs * cfg.train.num_seeds
-    updates = max(0, iterations - cfg.train.learning_starts) * cfg.train.updates_per_iteration
+    schedules = trainer.schedules(iterations)
     return {
         "epoch": epoch,
         "iterations": iterations,
         "env_steps": env_steps,
-        "updates": updates,
+        "updates": schedules["updates"],
         "episodes": _value(episodes),
         "mean_return": _value(np.where(episodes > 0, m["return_sum"] / per_episode, np.nan)),
         "success_rate": _value(m["successes"] / per_episode),
@@ -109,8 +109,8 @@ def epoch_record(trainer: Trainer, epoch: int, metrics: dict, seconds: float) ->
         "loss": _value(m["loss"]),
         "q_mean": _value(m["q_mean"]),
         "nonfinite_resets": _value(m["nonfinite"]),
-        "epsilon": round(trainer.epsilon_at(iterations - 1), 6),
-        "learning_rate": trainer.learning_rate_at(updates),
+        "epsilon": round(schedules["epsilon"], 6),
+        "learning_rate": schedules["learning_rate"],
         "env_steps_per_s": round(cfg.train.iterations_per_epoch * cfg.env.num_envs * cfg.train.num_seeds / seconds, 1),
         "wall_time_s": round(seconds, 3),
     }
@@ -189,7 +189,7 @@ def run_training(
         log_path.write_text("".join(json.dumps(r) + "\n" for r in rows))
     _say_replay(config, carry, say)
     started = time.perf_counter()
-    epoch_fn = trainer.compile_epoch(carry)
+    epoch_fn = trainer.placement.compile_epoch(trainer.run_epoch, carry)
     say(f"compiled one epoch in {time.perf_counter() - started:.1f} s")
     best = Checkpointer(run_dir, keep=1, folder=BEST) if config.train.eval_every_epochs else None
     epoch, diverged, last_good, reached = _loop(
@@ -233,10 +233,10 @@ def _start(trainer: Trainer, checkpointer: Checkpointer, resume: bool, say):
     """(completed epochs, carry): the newest intact checkpoint on resume, else a fresh start."""
     key = trainer.root_key()
     if not resume:
-        return 0, trainer.init_placed(key)
+        return 0, trainer.placement.init(trainer.init, key)
     start_epoch, carry = checkpointer.restore(trainer.init, key)
     say(f"resumed from epoch {start_epoch} of {trainer.config.train.epochs}")
-    return start_epoch, trainer.place(carry)
+    return start_epoch, trainer.placement.put(carry)
 
 
 def _say_replay(config: Config, carry, say) -> None:

@@ -105,8 +105,8 @@ def test_two_processes_on_loopback_train_and_their_checkpoint_restores_in_one_pr
     # The same run in this one process, its worlds on two devices: the same program.
     config = runs.load_run_config(run_dir)
     trainer = make_train(config, sharding.make_mesh(2))
-    carry = trainer.init_placed(trainer.root_key())
-    epoch = trainer.compile_epoch(carry)
+    carry = trainer.placement.init(trainer.init, trainer.root_key())
+    epoch = trainer.placement.compile_epoch(trainer.run_epoch, carry)
     for _ in range(2):
         carry, _ = epoch(carry)
     loaded = runs.load_run(run_dir)
@@ -118,6 +118,6 @@ def test_two_processes_on_loopback_train_and_their_checkpoint_restores_in_one_pr
     for a, b in zip(jax.tree.leaves(restored.train.params), jax.tree.leaves(carry.train.params), strict=True):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
     # And it goes on training here.
-    after, metrics = epoch(trainer.place(restored))
+    after, metrics = epoch(trainer.placement.put(restored))
     assert int(after.iteration) == 3 * config.train.iterations_per_epoch
     assert np.isfinite(float(metrics["loss"]))

@@ -50,13 +50,15 @@ def test_sharded_sample_is_the_plain_sample(batch_size):
 @pytest.mark.float_sensitive
 def test_one_and_two_devices_train_alike():
     one = make_train(SMALL, sharding.make_mesh(1))
-    start1 = one.init_placed(one.root_key())
-    carry1, m1 = one.compile_epoch(start1)(start1)  # the CLI's program with --devices 1 (resumed below too)
+    start1 = one.placement.init(one.init, one.root_key())
+    carry1, m1 = one.placement.compile_epoch(one.run_epoch, start1)(
+        start1
+    )  # the CLI's program with --devices 1 (resumed below too)
     two = make_train(SMALL, sharding.make_mesh(2))
-    start = two.init_placed(two.root_key())
+    start = two.placement.init(two.init, two.root_key())
     assert start.env.obs.sharding.spec[0] == sharding.WORLDS
     assert start.replay.obs.sharding.spec[1] == sharding.WORLDS
-    carry2, m2 = two.compile_epoch(start)(start)
+    carry2, m2 = two.placement.compile_epoch(two.run_epoch, start)(start)
     assert carry2.env.obs.sharding.spec[0] == sharding.WORLDS  # stays split through the loop
     # The worlds take the same actions and finish the same episodes.
     np.testing.assert_array_equal(np.asarray(carry1.replay.action), np.asarray(carry2.replay.action))

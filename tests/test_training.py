@@ -139,8 +139,10 @@ def test_seeds_differ_and_seed_i_alone_reproduces_seed_i():
     assert not trees_equal(p0, p1)
     assert not np.array_equal(np.asarray(carry.env.obs[0]), np.asarray(carry.env.obs[1]))
     alone = make_train(tiny_config(seed=4), launch.device_mesh(base, None))
-    start = alone.init_placed(alone.root_key())
-    single, _ = alone.compile_epoch(start)(start)  # the CLI's program (both devices), which tiny_run compiled
+    start = alone.placement.init(alone.init, alone.root_key())
+    single, _ = alone.placement.compile_epoch(alone.run_epoch, start)(
+        start
+    )  # the CLI's program (both devices), which tiny_run compiled
     # vmap and the split over devices may reorder float32 operations, so states agree
     # to rounding; the trajectory itself (every action taken, every episode end) is identical.
     np.testing.assert_array_equal(np.asarray(single.replay.action), np.asarray(carry.replay.action[1]))
@@ -177,11 +179,12 @@ def test_learns_an_easy_world_to_at_least_95_percent():
 
 def test_a_target_validation_success_stops_the_run_with_a_checkpoint(tmp_path, monkeypatch, capsys):
     from sourceseek_jax import training
-    from sourceseek_jax.agents.dqn.train import Trainer
+    from sourceseek_jax.sharding import Placement
 
     # The loop's stopping rule alone: an epoch that changes nothing, and validations that give 0.5, then 0.97.
     quiet = {k: np.float32(0) for k in ("episodes", "return_sum", "successes", "collisions", "q_mean", "nonfinite")}
-    monkeypatch.setattr(Trainer, "compile_epoch", lambda self, carry: lambda c: (c, {**quiet, "loss": np.float32(0.1)}))
+    unchanged = lambda self, run_epoch, carry: lambda c: (c, {**quiet, "loss": np.float32(0.1)})  # noqa: E731
+    monkeypatch.setattr(Placement, "compile_epoch", unchanged)
     rates = iter([(0.5, 0.1), (0.97, 0.0), (1.0, 0.0)])
     monkeypatch.setattr(training, "make_validation", lambda trainer: lambda params: next(rates))
     argv = TINY_ARGV + ["--epochs", "8", "--eval-every", "2", "--checkpoint-every-epochs", "10"]
@@ -223,10 +226,10 @@ def test_a_world_with_broken_physics_is_reset_counted_and_kept_out_of_learning()
     # The tiny run's own program on both devices (the CLI's; compiled once by the test above).
     config, _ = cli.parse_args(TINY_ARGV)  # learning from iteration 4, after the broken step is stored
     trainer = make_train(config, launch.device_mesh(config, None))
-    carry = trainer.init_placed(trainer.root_key())
+    carry = trainer.placement.init(trainer.init, trainer.root_key())
     data = carry.env.data
     broken = carry.replace(env=carry.env.replace(data=data.replace(qvel=data.qvel.at[3, 0].set(jnp.nan))))
-    after, metrics = trainer.compile_epoch(carry)(trainer.place(broken))
+    after, metrics = trainer.placement.compile_epoch(trainer.run_epoch, carry)(trainer.placement.put(broken))
     assert float(metrics["nonfinite"]) == 1.0
     row = 0  # the first iteration's row holds world 3's broken step
     assert bool(after.replay.last[row, 3]) and not bool(after.replay.terminated[row, 3])  # a seam never sampled

@@ -17,9 +17,9 @@ import jax
 import jax.numpy as jnp
 import optax
 from flax import struct
-from jax.sharding import Mesh, NamedSharding, PartitionSpec
+from jax.sharding import Mesh
 
-from sourceseek_jax import guide, hostdevices, observation
+from sourceseek_jax import guide, observation
 from sourceseek_jax import replay as replay_lib
 from sourceseek_jax import reward as reward_lib
 from sourceseek_jax import sharding as sharding_lib
@@ -204,36 +204,11 @@ class Trainer:
     init: Callable  # key -> Carry
     run_epoch: Callable  # Carry -> (Carry, epoch metrics)
     train: Callable  # key -> (Carry, per-epoch metrics)
-    mesh: Mesh | None = None  # devices the world axis is split over; None: default placement
+    placement: sharding_lib.Placement  # where the carry lives (its mesh: None for JAX's default) and how it compiles
 
     def policy(self, params) -> FunctionPolicy:
         """The greedy agent of ``params`` as a policy, choosing as training acts (``guide_bonus`` included)."""
         return make_policy(self.network, params, self.config.train.guide_bonus)
-
-    def shardings(self, carry):
-        """Where each leaf of ``carry`` lives (None without a mesh)."""
-        if self.mesh is None:
-            return None
-        return sharding_lib.carry_shardings(carry, self.mesh, seed_axis=self.config.train.num_seeds > 1)
-
-    def place(self, carry):
-        """``carry`` (a restored checkpoint, say) moved onto this trainer's devices."""
-        return carry if self.mesh is None else sharding_lib.put(carry, self.shardings(carry))
-
-    def init_placed(self, key: jax.Array):
-        """``init(key)`` compiled and laid out over the mesh."""
-        abstract = jax.eval_shape(self.init, key)
-        return jax.jit(self.init, out_shardings=self.shardings(abstract))(key)
-
-    def compile_epoch(self, carry) -> Callable:
-        """``run_epoch`` compiled for ``carry``'s layout; the carry is donated."""
-        options = hostdevices.compiler_options()
-        if self.mesh is None:
-            return jax.jit(self.run_epoch, donate_argnums=0).lower(carry).compile(options or None)
-        sh = self.shardings(carry)
-        replicated = NamedSharding(self.mesh, PartitionSpec())
-        fn = jax.jit(self.run_epoch, in_shardings=(sh,), out_shardings=(sh, replicated), donate_argnums=0)
-        return fn.lower(carry).compile(options or None)
 
     def root_key(self) -> jax.Array:
         """The key ``init`` takes: ``key(seed)``, or ``key(seed + i)`` for seed i of a batch."""
@@ -242,12 +217,28 @@ class Trainer:
             return jax.random.key(t.seed)
         return jax.vmap(jax.random.key)(t.seed + jnp.arange(t.num_seeds))
 
-    def epsilon_at(self, iteration: int) -> float:
+    def schedules(self, iterations: int) -> dict:
+        """After ``iterations`` iterations: the gradient ``updates`` made, the ``epsilon`` the last one acted
+        with and the ``learning_rate`` of the next update."""
         t = self.config.train
-        return float(epsilon(iteration, t.eps_max, t.eps_min, t.eps_stop_decay))
+        updates = max(0, iterations - t.learning_starts) * t.updates_per_iteration
+        return {
+            "updates": updates,
+            "epsilon": float(epsilon(iterations - 1, t.eps_max, t.eps_min, t.eps_stop_decay)),
+            "learning_rate": float(learning_rate_schedule(t)(updates)),
+        }
 
-    def learning_rate_at(self, updates: int) -> float:
-        return float(learning_rate_schedule(self.config.train)(updates))
+
+def carry_specs(carry: Carry, seed_axis: bool = False) -> Carry:
+    """The layout of a ``Carry`` over a mesh (``sharding.Placement``): world states split on their world axis,
+    the replay on its world columns, the learner's state, the key and the counter replicated."""
+    return carry.replace(
+        train=sharding_lib.replicated(carry.train),
+        replay=sharding_lib.replay_columns(carry.replay, seed_axis),
+        env=sharding_lib.split_on_worlds(carry.env, seed_axis),
+        key=sharding_lib.replicated(carry.key),
+        iteration=sharding_lib.replicated(carry.iteration),
+    )
 
 
 def summarize_epoch(metrics: dict) -> dict:
@@ -321,5 +312,5 @@ def make_train(config: Config, mesh: Mesh | None = None) -> Trainer:
         init=init,
         run_epoch=run_epoch,
         train=train,
-        mesh=mesh,
+        placement=sharding_lib.Placement(mesh, functools.partial(carry_specs, seed_axis=cfg.num_seeds > 1)),
     )
