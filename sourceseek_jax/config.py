@@ -70,6 +70,11 @@ def one_of(*choices: str) -> Check:
     return _rule(lambda v: v in choices, "one of " + ", ".join(choices))
 
 
+def registered(registry: dict) -> Check:
+    """One of ``registry``'s names, read when the check runs (so an entry added later counts)."""
+    return Check(lambda v, c: v in registry, lambda c: "one of " + ", ".join(registry))
+
+
 def positive_ints(allowed: str) -> Check:
     """A non-empty tuple of integers >= 1."""
     return _rule(lambda v: len(v) >= 1 and all(x >= 1 for x in v), allowed)
@@ -383,6 +388,13 @@ class EnvConfig:
         return self._free_cells(self._max_cells_per_side())
 
 
+#: The Q-networks, by the name ``TrainConfig.network`` takes: each a ``"module:function"`` that
+#: ``agents.dqn.networks.make_network`` imports and calls with the whole ``Config``, getting a
+#: network with ``init(key, obs) -> params`` and ``apply(params, obs) -> (..., 7)`` Q-values (a Flax
+#: module has both).  A new network is its module plus one entry here (``tests/test_networks.py``).
+NETWORKS: dict[str, str] = {"mlp": "sourceseek_jax.agents.dqn.networks:make_mlp"}
+
+
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
     """The DQN learner and its loop.
@@ -461,6 +473,9 @@ class TrainConfig:
         at_least(0),
     )
     clearance_margin_m: float = param(1.0, "clearance below which the clearance shaping and penalty act, m", above(0))
+    network: str = param(
+        "mlp", "the Q-network by name, one of config.NETWORKS (mlp: the fields below)", registered(NETWORKS)
+    )
     conv_features: tuple[int, ...] = param(
         (16, 32, 16), "channels of the depth-ring conv layers", positive_ints("one or more positive channel counts")
     )

@@ -1,11 +1,13 @@
 """agents.dqn.train: schedules, epsilon-greedy acting and the target-network update."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sourceseek_jax import observation
+from sourceseek_jax import guide, observation
 from sourceseek_jax import replay as replay_lib
 from sourceseek_jax.agents.dqn.train import (
     epsilon,
@@ -113,10 +115,12 @@ def test_greedy_acting_follows_the_guide_bonus():
     params = net.init(jax.random.key(0), obs)
     key = jax.random.key(3)
     # A bonus far above any Q-value gap: the greedy action is the belief follower's.
-    greedy = jax.jit(make_act(net, guide_bonus=100.0))(params, obs, key, 0.0)
+    follower = functools.partial(guide.actions, net.env_config)
+    greedy = jax.jit(make_act(net, guide_bonus=100.0, guide_actions=follower))(params, obs, key, 0.0)
     assert [NAMES[int(a)] for a in greedy] == [action for *_, action in BELIEF_CASES]
     np.testing.assert_array_equal(jax.jit(make_act(net))(params, obs, key, 0.0), jnp.argmax(net.apply(params, obs), -1))
     # Exploration is untouched: at eps 1 both draw the same uniform actions.
     np.testing.assert_array_equal(
-        jax.jit(make_act(net, guide_bonus=100.0))(params, obs, key, 1.0), jax.jit(make_act(net))(params, obs, key, 1.0)
+        jax.jit(make_act(net, guide_bonus=100.0, guide_actions=follower))(params, obs, key, 1.0),
+        jax.jit(make_act(net))(params, obs, key, 1.0),
     )

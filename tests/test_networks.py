@@ -56,7 +56,7 @@ def test_the_guide_bonus_picks_the_belief_followers_action_and_never_changes_q()
     params = net.init(jax.random.key(0), obs)
     q_net = net.apply(params, obs)
     for i, o in enumerate(obs):
-        pick = int(make_policy(net, params, 0.3).act((), o, jax.random.key(0))[0])
+        pick = int(make_policy(net, params, 0.3, lambda o: guide.actions(net.env_config, o)).act((), o, None)[0])
         best = int(jnp.argmax(q_net[i]))
         lead = float(q_net[i, best] - q_net[i, guide_actions[i]])
         assert pick == (guide_actions[i] if lead < 0.3 else best)
@@ -71,3 +71,29 @@ def test_a_guide_bonus_needs_the_onboard_filter():
     with pytest.raises(ValueError, match="^guide_bonus must be >= 0"):
         TrainConfig(guide_bonus=-0.1)
     assert Config(env=EnvConfig(belief_particles=16), train=TrainConfig(guide_bonus=0.1)).train.guide_bonus == 0.1
+
+
+def test_a_new_network_is_one_module_and_one_registry_entry(monkeypatch):
+    import numpy as np
+
+    from sourceseek_jax import config as config_lib
+    from sourceseek_jax.agents.dqn.train import make_train
+
+    from .conftest import tiny_config
+
+    with pytest.raises(ValueError, match="^network must be one of mlp, got 'linear'"):
+        tiny_config(network="linear")
+    monkeypatch.setitem(config_lib.NETWORKS, "linear", "tests.linear_q:make")
+    config = tiny_config(network="linear", learning_starts=1)
+    trainer = make_train(config)
+    carry = jax.jit(trainer.init)(trainer.root_key())
+    assert jax.tree.map(jnp.shape, carry.train.params) == {
+        "params": {"Dense_0": {"kernel": (observation.size(config.env), 7), "bias": (7,)}}
+    }
+    after, metrics = jax.jit(trainer.run_epoch)(carry)  # acting, replay, the loss and the update, unchanged
+    assert np.isfinite(float(metrics["loss"])) and float(metrics["loss"]) > 0
+    kernel = lambda c: np.asarray(c.train.params["params"]["Dense_0"]["kernel"])  # noqa: E731
+    assert not np.array_equal(kernel(after), kernel(carry))
+    # A greedy policy of it flies like any other.
+    action = trainer.policy(after.train.params).act((), after.env.obs[0], None)[0]
+    assert 0 <= int(action) < 7

@@ -43,15 +43,17 @@ def td_targets(
     return reward + discount * bootstrap
 
 
-def make_loss(cfg: TrainConfig, network) -> Callable:
+def make_loss(cfg: TrainConfig, network, guide_actions: Callable | None = None) -> Callable:
     """``loss(params, target_params, batch) -> (loss, mean Q of the actions taken)``.
 
     The weighted mean over the batch of the Huber (or squared) TD error;
     samples of weight 0 (``replay.Batch.weight``) do not count.  With
     ``cfg.guide_bonus``, the bootstrap action is picked as acting picks one
     (``networks.preferences``), with the bonus on the guide's action of each
-    bootstrap observation.
+    bootstrap observation (``guide_actions(obs)``).
     """
+    if cfg.guide_bonus and guide_actions is None:
+        raise ValueError("make_loss: guide_bonus needs guide_actions")
 
     def loss(params, target_params, batch: replay_lib.Batch):
         q = network.apply(params, batch.obs)
@@ -61,7 +63,7 @@ def make_loss(cfg: TrainConfig, network) -> Callable:
         # The guide's bonus on each bootstrap observation, to pick its action as acting does.
         next_bonus = None
         if cfg.guide_bonus:
-            next_bonus = guide.bonus(guide.actions(network.env_config, batch.next_obs), cfg.guide_bonus)
+            next_bonus = guide.bonus(guide_actions(batch.next_obs), cfg.guide_bonus)
         target = jax.lax.stop_gradient(
             td_targets(batch.reward, batch.discount, next_target, next_online, cfg.double_dqn, next_bonus)
         )

@@ -12,7 +12,9 @@ greedy choice (acting, the TD target's bootstrap action, the policy) maximises
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import importlib
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol
 
 import flax.linen as nn
 import jax
@@ -21,7 +23,7 @@ import jax.numpy as jnp
 from sourceseek_jax import guide, observation
 from sourceseek_jax.actions import NUM_ACTIONS
 from sourceseek_jax.agents.policy import FunctionPolicy, memoryless
-from sourceseek_jax.config import Config, EnvConfig
+from sourceseek_jax.config import NETWORKS, Config, EnvConfig
 
 
 class _Taps(nn.Module):
@@ -96,7 +98,35 @@ class QNetwork(nn.Module):
         return nn.Dense(NUM_ACTIONS)(x)
 
 
-def make_network(config: Config) -> QNetwork:
+class Network(Protocol):
+    """What the learner needs of a Q-network (a Flax module is one): nothing of its insides."""
+
+    def init(self, key: jax.Array, obs: jax.Array) -> Any:
+        """Parameters for observations shaped like ``obs`` (..., size)."""
+
+    def apply(self, params: Any, obs: jax.Array) -> jax.Array:
+        """(..., 7) Q-values of ``obs`` (..., size)."""
+
+
+def make_network(config: Config) -> Network:
+    """The Q-network ``config.train.network`` names in ``config.NETWORKS``, built for ``config``.
+
+    Raises:
+      ValueError: a name with no entry, or an entry that does not import.
+    """
+    name = config.train.network
+    if name not in NETWORKS:
+        raise ValueError(f"network must be one of {', '.join(NETWORKS)}, got {name!r}")
+    module, _, function = NETWORKS[name].partition(":")
+    try:
+        make = getattr(importlib.import_module(module), function)
+    except (ImportError, AttributeError) as err:
+        raise ValueError(f"network {name!r}: cannot import {NETWORKS[name]} ({err})") from None
+    return make(config)
+
+
+def make_mlp(config: Config) -> QNetwork:
+    """The ``mlp`` network: ``QNetwork`` with the config's conv, dense, dueling and layer-norm fields."""
     t = config.train
     return QNetwork(
         env_config=config.env,
@@ -120,12 +150,14 @@ def preferences(q: jax.Array, guide_actions: jax.Array | None, bonus: float) -> 
     return q + guide.bonus(guide_actions, bonus) if bonus else q
 
 
-def make_policy(network: QNetwork, params, guide_bonus: float = 0.0) -> FunctionPolicy:
+def make_policy(
+    network: Network, params, guide_bonus: float = 0.0, guide_actions: Callable | None = None
+) -> FunctionPolicy:
     """The greedy agent as a policy: the action of the largest Q-value, with ``guide_bonus`` on the guide's
-    action (``preferences``; ``TrainConfig.guide_bonus``)."""
+    action (``guide_actions(obs)``, ``preferences``; ``TrainConfig.guide_bonus``)."""
 
     def act(obs, key):
-        guide_actions = guide.actions(network.env_config, obs) if guide_bonus else None
-        return jnp.argmax(preferences(network.apply(params, obs), guide_actions, guide_bonus)).astype(jnp.int32)
+        heading = guide_actions(obs) if guide_bonus else None
+        return jnp.argmax(preferences(network.apply(params, obs), heading, guide_bonus)).astype(jnp.int32)
 
     return memoryless(act)

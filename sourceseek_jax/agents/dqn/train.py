@@ -25,7 +25,7 @@ from sourceseek_jax import reward as reward_lib
 from sourceseek_jax import sharding as sharding_lib
 from sourceseek_jax.actions import NUM_ACTIONS
 from sourceseek_jax.agents.dqn.losses import make_loss
-from sourceseek_jax.agents.dqn.networks import QNetwork, make_network, make_policy, preferences
+from sourceseek_jax.agents.dqn.networks import Network, make_network, make_policy, preferences
 from sourceseek_jax.agents.policy import FunctionPolicy
 from sourceseek_jax.config import Config, TrainConfig
 from sourceseek_jax.env import EnvState, SourceSeekEnv
@@ -81,20 +81,25 @@ def soft_update(target: dict, online: dict, tau: float) -> dict:
 
 
 # Factories ---------------------------------------------------------------------
+def guide_of(config: Config) -> Callable | None:
+    """``obs -> the guide's actions`` (``guide.actions``) for the task of ``config``; None without its filter."""
+    return functools.partial(guide.actions, config.env) if config.env.belief_particles else None
+
+
 def make_act(
-    network: QNetwork, guide_bonus: float = 0.0, explore_guide: float = 0.0, guide_actions: Callable | None = None
+    network: Network, guide_bonus: float = 0.0, explore_guide: float = 0.0, guide_actions: Callable | None = None
 ) -> Callable:
     """``act(params, obs, key, eps) -> actions``: epsilon-greedy over a batch.
 
-    The guide's action of each observation (``guide_actions(obs)``, default
-    ``guide.actions`` of the network's observation) is computed once and
-    serves twice: ``guide_bonus`` on it when choosing greedily
-    (``networks.preferences``), and ``explore_guide`` of the exploratory
-    actions are it instead of uniform ones.
+    The guide's action of each observation (``guide_actions(obs)``, say
+    ``guide.actions`` of the task) is computed once and serves twice:
+    ``guide_bonus`` on it when choosing greedily (``networks.preferences``),
+    and ``explore_guide`` of the exploratory actions are it instead of
+    uniform ones.
     """
     guided = explore_guide > 0
-    if guide_actions is None:
-        guide_actions = functools.partial(guide.actions, network.env_config)
+    if (guide_bonus or guided) and guide_actions is None:
+        raise ValueError("make_act: guide_bonus and explore_guide need guide_actions")
 
     def act(params, obs, key, eps):
         heading = guide_actions(obs) if guide_bonus or guided else None
@@ -111,9 +116,12 @@ def make_act(
     return act
 
 
-def make_update_step(cfg: TrainConfig, network: QNetwork, optimizer: optax.GradientTransformation) -> Callable:
-    """``update(train_state, batch) -> (train_state, metrics)``: one gradient step."""
-    loss_fn = make_loss(cfg, network)
+def make_update_step(
+    cfg: TrainConfig, network: Network, optimizer: optax.GradientTransformation, guide_actions: Callable | None = None
+) -> Callable:
+    """``update(train_state, batch) -> (train_state, metrics)``: one gradient step (``guide_actions`` for
+    the guide bonus's bootstrap action, ``losses.make_loss``)."""
+    loss_fn = make_loss(cfg, network, guide_actions)
 
     def update(state: TrainState, batch: replay_lib.Batch):
         (loss, q_mean), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params, state.target_params, batch)
@@ -135,15 +143,15 @@ METRIC_SUMS = ("episodes", "return_sum", "successes", "collisions", "nonfinite")
 
 
 def make_iteration(
-    config: Config, vec: AutoResetVecEnv, network: QNetwork, optimizer, sample: Callable = replay_lib.sample
+    config: Config, vec: AutoResetVecEnv, network: Network, optimizer, sample: Callable = replay_lib.sample
 ) -> Callable:
     """``iteration(carry, _) -> (carry, metrics)``: act, step, store, update.
 
     ``sample`` draws the batches (``sharding.sampler`` gives the per-device one).
     """
     cfg = config.train
-    act = make_act(network, cfg.guide_bonus, cfg.explore_guide)
-    update = make_update_step(cfg, network, optimizer)
+    act = make_act(network, cfg.guide_bonus, cfg.explore_guide, guide_of(config))
+    update = make_update_step(cfg, network, optimizer, guide_of(config))
 
     def learn(train: TrainState, replay: replay_lib.ReplayState, key: jax.Array):
         if cfg.updates_per_iteration == 0:  # collection only
@@ -199,7 +207,7 @@ class Trainer:
     config: Config
     env: SourceSeekEnv
     vec: AutoResetVecEnv
-    network: QNetwork
+    network: Network
     optimizer: optax.GradientTransformation
     init: Callable  # key -> Carry
     run_epoch: Callable  # Carry -> (Carry, epoch metrics)
@@ -208,7 +216,7 @@ class Trainer:
 
     def policy(self, params) -> FunctionPolicy:
         """The greedy agent of ``params`` as a policy, choosing as training acts (``guide_bonus`` included)."""
-        return make_policy(self.network, params, self.config.train.guide_bonus)
+        return make_policy(self.network, params, self.config.train.guide_bonus, guide_of(self.config))
 
     def root_key(self) -> jax.Array:
         """The key ``init`` takes: ``key(seed)``, or ``key(seed + i)`` for seed i of a batch."""
