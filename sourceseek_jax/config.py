@@ -1,7 +1,7 @@
 """Frozen, validated configuration for worlds and training.
 
 Every field is declared with its default, its meaning and the checks its
-value must pass (``param(default, help, check)``); ``__post_init__`` runs them,
+value must pass (``param(default, help, check)``, from ``checks``); ``__post_init__`` runs them,
 so a bad value raises ``ValueError`` naming the field and the allowed range
 before anything is compiled.  Presets are factories (``default_config``,
 ``seed_config``), never shared mutable instances.  Imports nothing heavy.
@@ -11,9 +11,22 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+
+from sourceseek_jax.checks import (
+    a_range,
+    above,
+    at_least,
+    no_less_than,
+    one_of,
+    param,
+    positive_ints,
+    registered,
+    relative,
+    rule,
+    validate,
+    within,
+)
 
 
 def _scenes_dir() -> Path:
@@ -28,105 +41,6 @@ DEFAULT_SCENE = SCENES_DIR / "quadrotor.xml"
 
 #: How the depth ring is sensed (``EnvConfig.depth_mode``).
 DEPTH_MODES = ("minpool", "sector", "ray")
-
-
-# Checks declared with the field ------------------------------------------------------
-@dataclasses.dataclass(frozen=True)
-class Check:
-    """A rule one field's value must follow; a failure reads "FIELD must be ALLOWED, got VALUE".
-
-    ``ok(value, config)`` and ``allowed(config)``; a check whose rule involves
-    other fields sets ``cross``, and runs after every field has passed its own
-    checks (so it may rely on them).
-    """
-
-    ok: Callable[[Any, Any], bool]
-    allowed: Callable[[Any], str]
-    cross: bool = False
-
-
-def _rule(ok: Callable[[Any], bool], allowed: str) -> Check:
-    return Check(lambda v, c: ok(v), lambda c: allowed)
-
-
-def above(lo: float) -> Check:
-    return _rule(lambda v: v > lo, f"> {lo:g}")
-
-
-def at_least(lo: float, integer: bool = False) -> Check:
-    return _rule(lambda v: v >= lo, f"an integer >= {lo:g}" if integer else f">= {lo:g}")
-
-
-def within(lo: float, hi: float, left: str = "[", right: str = "]") -> Check:
-    """``lo`` to ``hi``; ``left``/``right`` are ``[`` or ``(`` / ``]`` or ``)``."""
-
-    def ok(v):
-        return (v >= lo if left == "[" else v > lo) and (v <= hi if right == "]" else v < hi)
-
-    return _rule(ok, f"in {left}{lo:g}, {hi:g}{right}")
-
-
-def one_of(*choices: str) -> Check:
-    return _rule(lambda v: v in choices, "one of " + ", ".join(choices))
-
-
-def registered(registry: dict) -> Check:
-    """One of ``registry``'s names, read when the check runs (so an entry added later counts)."""
-    return Check(lambda v, c: v in registry, lambda c: "one of " + ", ".join(registry))
-
-
-def positive_ints(allowed: str) -> Check:
-    """A non-empty tuple of integers >= 1."""
-    return _rule(lambda v: len(v) >= 1 and all(x >= 1 for x in v), allowed)
-
-
-def a_range(lo: float, hi: float, left: str = "[", right: str = "]") -> Check:
-    """A per-world range ``(min, max)`` (a single value pins it) with both ends ``lo`` to ``hi`` and min <= max."""
-    inside = within(lo, hi, left, right).ok
-
-    def ok(v):
-        numbers = isinstance(v, tuple) and all(isinstance(x, float) for x in v)
-        return numbers and len(v) == 2 and inside(v[0], None) and inside(v[1], None) and v[0] <= v[1]
-
-    return _rule(ok, f"a value or a range MIN,MAX with MIN <= MAX, each in {left}{lo:g}, {hi:g}{right}")
-
-
-def relative(ok: Callable[[Any, Any], bool], allowed: Callable[[Any], str]) -> Check:
-    """A rule against other fields of the same config."""
-    return Check(ok, allowed, cross=True)
-
-
-def no_less_than(other: str) -> Check:
-    """At least the value of the config's field ``other``."""
-    return relative(lambda v, c: v >= getattr(c, other), lambda c: f">= {other}={getattr(c, other)}")
-
-
-def param(default, help: str, check: Check | tuple[Check, ...] = ()):
-    """A config field: its default, its meaning (shown by ``--help``) and the checks its value must pass."""
-    checks = check if isinstance(check, tuple) else (check,)
-    return dataclasses.field(default=default, metadata={"help": help, "checks": checks})
-
-
-def validate(config) -> None:
-    """Runs every field's checks: floats finite first, then each field's own rules, then the cross-field ones.
-
-    Raises:
-      ValueError: "FIELD must be ALLOWED, got VALUE", for the first failure.
-    """
-    fields = dataclasses.fields(config)
-    for f in fields:
-        value = getattr(config, f.name)
-        items = value if isinstance(value, tuple) else (value,)
-        if any(isinstance(v, float) and not math.isfinite(v) for v in items):
-            raise ValueError(
-                f"{f.name} must be {'finite' if isinstance(value, tuple) else 'a finite number'}, got {value!r}"
-            )
-    for cross in (False, True):
-        for f in fields:
-            value = getattr(config, f.name)
-            for check in f.metadata.get("checks", ()):
-                if check.cross == cross and not check.ok(value, config):
-                    raise ValueError(f"{f.name} must be {check.allowed(config)}, got {value!r}")
 
 
 def _whole_substeps(control_period_s: float, config) -> bool:
@@ -285,8 +199,9 @@ class EnvConfig:
     observe_position: bool = param(False, "observe the drone's horizontal position in the search area (GPS)")
     belief_particles: int = param(
         0,
-        "particles of the onboard filter over the source position whose summary is observed (`belief`); 0 is off",
-        _rule(lambda v: 0 <= v <= 4096, "an integer in [0, 4096]"),
+        "particles of the onboard filter over the source position whose summary is observed "
+        "(`belief_offset`, `belief_spread`); 0 is off",
+        rule(lambda v: 0 <= v <= 4096, "an integer in [0, 4096]"),
     )
     belief_steering: bool = param(
         False,

@@ -14,6 +14,7 @@ LAYERS = [
     "files",
     "hostdevices",
     "distributed",
+    "checks",
     "config",
     "conditions",
     "actions",
