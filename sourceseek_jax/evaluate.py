@@ -22,10 +22,13 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from sourceseek_jax import pairing
+from sourceseek_jax import hostdevices, pairing
 from sourceseek_jax.agents.baselines import baseline_policies
+from sourceseek_jax.checkpoint import CheckpointError
+from sourceseek_jax.cli import Parser
 from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.env import SourceSeekEnv
+from sourceseek_jax.errors import UsageError, report
 from sourceseek_jax.files import write_atomic
 from sourceseek_jax.heldout import eval_keys, evaluate_policies, fly_all
 from sourceseek_jax.run_command import (
@@ -175,8 +178,6 @@ def format_sweep(sweep: dict) -> str:
 
 def build_parser(prog: str = "python -m sourceseek_jax.evaluate"):
     """The evaluate command's flags; ``prog`` is the command as the user typed it."""
-    from sourceseek_jax.cli import Parser
-
     parser = Parser(prog=prog, description=__doc__.splitlines()[0])
     add_run_flags(parser, "held-out worlds: val (default) for tuning, test for the figures you report")
     parser.add_argument("--episodes", type=int, default=1000, help="held-out worlds per policy (default: 1000)")
@@ -199,10 +200,6 @@ def build_parser(prog: str = "python -m sourceseek_jax.evaluate"):
 
 
 def main(argv=None, prog: str = "python -m sourceseek_jax.evaluate") -> int:
-    from sourceseek_jax import hostdevices
-    from sourceseek_jax.checkpoint import CheckpointError
-    from sourceseek_jax.errors import UsageError, report
-
     hostdevices.configure_cache()  # before anything compiles
     parser = build_parser(prog)
     try:
@@ -242,16 +239,16 @@ def main(argv=None, prog: str = "python -m sourceseek_jax.evaluate") -> int:
             sweep_configs, agents, wanted, args.episodes, args.eval_seed, args.split, field, task, not args.no_progress
         )
         print(format_sweep(sweep))
-        from sourceseek_jax.plots import plot_sweep
+        from sourceseek_jax.plots import plot_sweep  # matplotlib: only for a sweep
 
         summary = {**common, "sweep": args.sweep, **sweep}
-        report = Path(args.out) if args.out else run_dir / f"sweep_{args.sweep}.json"
-        summary["plot"] = str(plot_sweep(sweep, report.with_suffix(".png")))
-        out = write_atomic(report, json.dumps(summary, indent=2) + "\n")
+        out_path = Path(args.out) if args.out else run_dir / f"sweep_{args.sweep}.json"
+        summary["plot"] = str(plot_sweep(sweep, out_path.with_suffix(".png")))
+        out = write_atomic(out_path, json.dumps(summary, indent=2) + "\n")
         print(f"wrote {out} and {summary['plot']}")
         return 0
 
-    report = Path(args.out) if args.out else run_dir / "eval.json"
+    out_path = Path(args.out) if args.out else run_dir / "eval.json"
     policies = flying_policies(run, env_config, wanted, seeds)
     label = None if args.no_progress else "flying"
     rows = evaluate_policies(env_config, policies, args.episodes, args.eval_seed, args.split, task, progress=label)
@@ -278,15 +275,15 @@ def main(argv=None, prog: str = "python -m sourceseek_jax.evaluate") -> int:
         summary["agent_over_seeds"] = seed_spread([rows[n] for n in agents])
         print(format_spread("agent", summary["agent_over_seeds"]))
     if args.plots:
-        from sourceseek_jax.plots import plot_found_by, plot_trajectories
+        from sourceseek_jax.plots import plot_found_by, plot_trajectories  # matplotlib: only with --plots
 
         env = SourceSeekEnv(env_config, task)
         keys = eval_keys(args.split, args.eval_seed, 4)
         shown = {n: p for n, p in policies.items() if not n.startswith("agent/") or n == "agent/seed0"}
         paths = fly_all(env, shown, keys, record_path=True)
         worlds = jax.device_get(jax.jit(jax.vmap(env.reset))(keys))
-        picture = report.with_name(report.stem + "_trajectories.png") if args.out else run_dir / "trajectories.png"
-        found = report.with_name(report.stem + "_found_by_t.png") if args.out else run_dir / "found_by_t.png"
+        picture = out_path.with_name(out_path.stem + "_trajectories.png") if args.out else run_dir / "trajectories.png"
+        found = out_path.with_name(out_path.stem + "_found_by_t.png") if args.out else run_dir / "found_by_t.png"
         curves = {
             n: pairing.found_curve(r["per_world"]["outcome"], r["per_world"]["steps"], period, cap)
             for n, r in rows.items()
@@ -295,15 +292,13 @@ def main(argv=None, prog: str = "python -m sourceseek_jax.evaluate") -> int:
             str(plot_trajectories(env_config, worlds, paths, picture)),
             str(plot_found_by(curves, cap * period, found)),
         ]
-    out = write_atomic(report, json.dumps(summary, indent=2) + "\n")
+    out = write_atomic(out_path, json.dumps(summary, indent=2) + "\n")
     print(f"wrote {out}")
     return 0
 
 
 def _check_out(path: Path) -> None:
     """A ``UsageError`` unless ``--out`` names a .json file in a directory that exists."""
-    from sourceseek_jax.errors import UsageError
-
     if path.suffix != ".json":
         raise UsageError(f"--out {path}: must be a .json file")
     if not path.parent.is_dir():

@@ -24,7 +24,28 @@ import os  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+import jax  # noqa: E402
 import numpy as np  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+from sourceseek_jax import frames as frames_lib  # noqa: E402
+from sourceseek_jax import hostdevices  # noqa: E402
+from sourceseek_jax.checkpoint import CheckpointError  # noqa: E402
+from sourceseek_jax.cli import Parser  # noqa: E402
+from sourceseek_jax.env import SourceSeekEnv  # noqa: E402
+from sourceseek_jax.errors import UsageError, report  # noqa: E402
+from sourceseek_jax.files import write_atomic  # noqa: E402
+from sourceseek_jax.heldout import eval_keys, fly_all  # noqa: E402
+from sourceseek_jax.run_command import (  # noqa: E402
+    add_policies_flag,
+    add_progress_flag,
+    add_run_flags,
+    add_world_flags,
+    flying_policies,
+    load_checked_run,
+    parse_run_args,
+)
+from sourceseek_jax.scene import write_world_mjcf  # noqa: E402
 
 PROG = "render"
 #: Video formats by extension.
@@ -33,8 +54,6 @@ _OUTCOMES = ("found", "crashed", "timed out")
 
 
 def _check_out(path: Path, flag: str, suffixes: tuple[str, ...]) -> None:
-    from sourceseek_jax.errors import UsageError
-
     if path.suffix.lower() not in suffixes:
         raise UsageError(f"{flag} {path}: the extension must be {' or '.join(suffixes)}")
     parent = path.parent if str(path.parent) else Path(".")
@@ -48,9 +67,7 @@ def write_video(path: Path, frames: list[np.ndarray], fps: float) -> Path:
     Both encode in this process: an ffmpeg subprocess would be forked from
     JAX's threads.
     """
-    import imageio.v3 as iio
-
-    from sourceseek_jax.files import write_atomic
+    import imageio.v3 as iio  # the render extra, checked in main with a clear message
 
     stack = np.stack(frames)
     if path.suffix.lower() == ".gif":
@@ -60,11 +77,9 @@ def write_video(path: Path, frames: list[np.ndarray], fps: float) -> Path:
 
 def world_frames(env_config, world, traces: dict, gl: bool) -> list[np.ndarray]:
     """The frames of one world flown by each policy: ``traces[name]`` is its rollout record for this world."""
-    from sourceseek_jax.frames import EpisodeView
-
     steps = {name: int(tr["steps"]) for name, tr in traces.items()}
     longest = max(steps.values())
-    views = {name: EpisodeView(env_config, world, name, longest, gl) for name in traces}
+    views = {name: frames_lib.EpisodeView(env_config, world, name, longest, gl) for name in traces}
     frames = []
     try:
         for t in range(longest + 1):
@@ -84,9 +99,6 @@ def world_frames(env_config, world, traces: dict, gl: bool) -> list[np.ndarray]:
 
 def build_parser(prog: str = "python -m sourceseek_jax.render"):
     """The render command's flags; ``prog`` is the command as the user typed it."""
-    from sourceseek_jax.cli import Parser
-    from sourceseek_jax.run_command import add_policies_flag, add_progress_flag, add_run_flags, add_world_flags
-
     parser = Parser(prog=prog, description=__doc__.splitlines()[0])
     add_run_flags(parser, "held-out worlds of this split (default: val)")
     add_policies_flag(parser, "agent", "agent; side by side, seed 0 of a multi-seed run")
@@ -100,11 +112,6 @@ def build_parser(prog: str = "python -m sourceseek_jax.render"):
 
 
 def main(argv=None, prog: str = "python -m sourceseek_jax.render") -> int:
-    from sourceseek_jax import hostdevices
-    from sourceseek_jax.checkpoint import CheckpointError
-    from sourceseek_jax.errors import UsageError, report
-    from sourceseek_jax.run_command import load_checked_run, parse_run_args
-
     hostdevices.configure_cache()  # before anything compiles
     parser = build_parser(prog)
     try:
@@ -127,14 +134,6 @@ def main(argv=None, prog: str = "python -m sourceseek_jax.render") -> int:
 
 
 def _render(args, run, env_config, wanted: list[str]) -> int:
-    import jax
-
-    from sourceseek_jax.env import SourceSeekEnv
-    from sourceseek_jax.frames import gl_reason
-    from sourceseek_jax.heldout import eval_keys, fly_all
-    from sourceseek_jax.run_command import flying_policies
-    from sourceseek_jax.scene import write_world_mjcf
-
     task = run.config.env  # what the drone and the searchers were built for: overrides move the world only
     chosen = flying_policies(run, env_config, wanted)
     policies = {n: chosen[n] for n in wanted}  # the columns in the order asked for
@@ -149,14 +148,12 @@ def _render(args, run, env_config, wanted: list[str]) -> int:
     def trace(name, k):
         return {f: np.asarray(v)[:, k] if np.ndim(v) > 1 else np.asarray(v)[k] for f, v in traces[name].items()}
 
-    reason = gl_reason(env_config.scene_path)
+    reason = frames_lib.gl_reason(env_config.scene_path)
     gl = reason is None
     if gl:
         print(f"frames: MuJoCo's renderer (MUJOCO_GL={os.environ.get('MUJOCO_GL', 'default')}) and the map")
     else:
         print(f"{PROG}: no OpenGL context for MuJoCo's renderer ({reason}); drawing the matplotlib map alone")
-    from tqdm import tqdm
-
     frames = []
     for k in tqdm(range(args.episodes), desc="drawing", unit="world", disable=args.no_progress, dynamic_ncols=True):
         frames += world_frames(env_config, world(k), {n: trace(n, k) for n in policies}, gl)
