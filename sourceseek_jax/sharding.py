@@ -146,11 +146,6 @@ def put(tree, shardings):
     return jax.tree.map(one, tree, shardings)
 
 
-def carry_shardings_of_replay(state: replay_lib.ReplayState, mesh: Mesh) -> replay_lib.ReplayState:
-    """Shardings of a replay alone: world columns split, counters replicated."""
-    return jax.tree.map(lambda spec: NamedSharding(mesh, spec), replay_specs(state))
-
-
 def replay_specs(state: replay_lib.ReplayState) -> replay_lib.ReplayState:
     world_cols = P(None, WORLDS)
     return state.replace(

@@ -38,7 +38,7 @@ def _random_replay(rows, worlds, seed=0):
 def test_sharded_sample_is_the_plain_sample(batch_size):
     state = _random_replay(rows=12, worlds=8)
     mesh = sharding.make_mesh(2)
-    placed = jax.device_put(state, sharding.carry_shardings_of_replay(state, mesh))
+    placed = sharding.Placement(mesh, sharding.replay_columns).put(state)
     key = jax.random.key(7)
     plain = jax.jit(lambda s, k: replay.sample(s, k, batch_size, 3, 0.9))(state, key)
     split = jax.jit(lambda s, k: sharding.sample_sharded(mesh, s, k, batch_size, 3, 0.9))(placed, key)

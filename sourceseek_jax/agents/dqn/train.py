@@ -150,8 +150,9 @@ def make_iteration(
     ``sample`` draws the batches (``sharding.sampler`` gives the per-device one).
     """
     cfg = config.train
-    act = make_act(network, cfg.guide_bonus, cfg.explore_guide, guide_of(config))
-    update = make_update_step(cfg, network, optimizer, guide_of(config))
+    guide_actions = guide_of(config)
+    act = make_act(network, cfg.guide_bonus, cfg.explore_guide, guide_actions)
+    update = make_update_step(cfg, network, optimizer, guide_actions)
 
     def learn(train: TrainState, replay: replay_lib.ReplayState, key: jax.Array):
         if cfg.updates_per_iteration == 0:  # collection only
