@@ -120,7 +120,8 @@ def stages(config, trainer, carry) -> dict:
 
             out["probe gains"] = (jax.jit(gains), (states,))
     act = make_act(trainer.network, tcfg.guide_bonus, tcfg.explore_guide, guide_of(config))
-    out["acting"] = (jax.jit(act), (carry.train.params, states.obs, jax.random.key(2), jnp.float32(0.1)))
+    acting = (carry.train.params, carry.memory, states.obs, jax.random.key(2), jnp.float32(0.1))
+    out["acting"] = (jax.jit(act), acting)
 
     def add(replay, obs):
         zeros = jnp.zeros(n)

@@ -216,7 +216,9 @@ class EnvConfig:
         "grid centred on the drone and aligned with the world (belief.polar_map); needs belief_particles > 0",
         relative(lambda v, c: not v or c.belief_particles > 0, lambda c: "false without belief_particles"),
     )
-    history_length: int = param(4, "H: previous signals and actions in the observation", at_least(1))
+    history_length: int = param(
+        4, "H: previous signals and actions in the observation (0: the reading now only)", at_least(0)
+    )
     depth_azimuths: int = param(16, "A: azimuths of the depth ring", at_least(1))
     depth_elevations: int = param(1, "E: elevations of the depth ring", at_least(1))
     depth_elevation_span_deg: float = param(
@@ -306,8 +308,13 @@ class EnvConfig:
 #: The Q-networks, by the name ``TrainConfig.network`` takes: each a ``"module:function"`` that
 #: ``agents.dqn.networks.make_network`` imports and calls with the whole ``Config``, getting a
 #: network with ``init(key, obs) -> params`` and ``apply(params, obs) -> (..., 7)`` Q-values (a Flax
-#: module has both).  A new network is its module plus one entry here (``tests/test_networks.py``).
-NETWORKS: dict[str, str] = {"mlp": "sourceseek_jax.agents.dqn.networks:make_mlp"}
+#: module has both), or, with memory, ``initial_memory`` and a sequence ``apply``
+#: (``networks.RecurrentNetwork``).  A new network is its module plus one entry here
+#: (``tests/test_networks.py``).
+NETWORKS: dict[str, str] = {
+    "mlp": "sourceseek_jax.agents.dqn.networks:make_mlp",
+    "gru": "sourceseek_jax.agents.dqn.networks:make_gru",
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -396,6 +403,16 @@ class TrainConfig:
     )
     hidden: tuple[int, ...] = param(
         (512, 64), "dense widths after the concatenation", positive_ints("one or more positive widths")
+    )
+    memory_size: int = param(64, "gru: size of the GRU's memory (after the first dense layer)", at_least(1))
+    sequence_length: int = param(
+        16,
+        "gru: steps of each replayed sequence that are learned from; an update learns from batch_size / "
+        "sequence_length sequences (at least one)",
+        at_least(1),
+    )
+    burn_in: int = param(
+        8, "gru: steps before each replayed sequence that only bring its stored memory up to date (R2D2)", at_least(0)
     )
     dueling: bool = param(False, "dueling Q head")
     layer_norm: bool = param(True, "layer norm after each dense layer")

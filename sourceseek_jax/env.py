@@ -251,8 +251,9 @@ class SourceSeekEnv:
         reward = jnp.where(finite, terms["total"], 0.0)
         free = clearance(pos, state.forest, cfg, state.conditions.arena_size_m)
 
-        signal_history = jnp.concatenate([state.obs[0:1], state.signal_history[:-1]])
-        action_history = jnp.concatenate([action[None], state.action_history[:-1]])
+        h = cfg.history_length  # the newest first, the oldest dropped (none kept with 0)
+        signal_history = jnp.concatenate([state.obs[0:1], state.signal_history])[:h]
+        action_history = jnp.concatenate([action[None], state.action_history])[:h]
         belief = self._believe(
             state.belief, jax.random.fold_in(state.key, 1), pos, sensed["signal"], state.conditions.arena_size_m
         )

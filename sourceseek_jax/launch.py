@@ -52,6 +52,16 @@ def check_scene(config: Config) -> None:
         raise UsageError(f"--scene-path (--scene): {one_line(err)}") from None  # the path may hold a newline
 
 
+def check_network(config: Config) -> None:
+    """A ``UsageError`` when the chosen Q-network cannot be built for the config (its own checks)."""
+    from sourceseek_jax.agents.dqn.networks import make_network
+
+    try:
+        make_network(config)
+    except ValueError as err:
+        raise UsageError(one_line(err)) from None
+
+
 def device_mesh(config: Config, devices: int | None):
     """The device mesh of the run; a ``UsageError`` for a count that does not fit.
 
@@ -105,6 +115,7 @@ def main(argv: list[str] | None = None, prog: str = COMMAND) -> int:
         return _main_multi(config, args, group)
     try:
         check_scene(config)
+        check_network(config)
         mesh = device_mesh(config, args.devices)
         run_dir = prepare_run_dir(config, args)
     except UsageError as err:
@@ -122,6 +133,7 @@ def _main_multi(config: Config, args: argparse.Namespace, group) -> int:
     error = None
     try:
         check_scene(config)
+        check_network(config)
         mesh = device_mesh(config, args.devices)
         if distributed.is_primary():
             run_dir = prepare_run_dir(config, args, stamp)  # the run directory is shared: process 0 makes it

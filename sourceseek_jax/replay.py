@@ -22,6 +22,7 @@ rounds redraw invalid picks, and any pick still invalid after them (odds about
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import chex
 import jax
@@ -40,6 +41,7 @@ class ReplayState:
     last: jax.Array  # (T, W) bool: the episode ended with this transition
     insert: jax.Array  # () int32, next row to write
     size: jax.Array  # () int32, rows written, at most T
+    memory: Any = ()  # pytree of (T, W, ...): a recurrent network's memory before each action; () without one
 
 
 @struct.dataclass
@@ -52,8 +54,22 @@ class Batch:
     weight: jax.Array  # (B,) 1 for a valid sample, 0 for one rejection failed to replace
 
 
-def init(rows: int, num_worlds: int, obs_size: int) -> ReplayState:
-    """An empty buffer of ``rows * num_worlds`` transitions."""
+@struct.dataclass
+class Sequences:
+    """Consecutive rows of one world each, for a network with memory (``sample_sequences``)."""
+
+    obs: jax.Array  # (B, S, D)
+    action: jax.Array  # (B, S) int32
+    reward: jax.Array  # (B, S) learning reward of each step
+    terminated: jax.Array  # (B, S) bool
+    last: jax.Array  # (B, S) bool: an episode ended with this step; the next row begins another
+    memory: Any  # pytree of (B, ...): the stored memory the first step was acted with
+    weight: jax.Array  # (B,) 1 for a valid sequence, 0 for one rejection failed to replace
+
+
+def init(rows: int, num_worlds: int, obs_size: int, memory: Any = ()) -> ReplayState:
+    """An empty buffer of ``rows * num_worlds`` transitions; ``memory`` (a pytree of (W, ...), the worlds'
+    initial memory) gives the shape of the memory stored with each, ``()`` for none."""
     return ReplayState(
         obs=jnp.zeros((rows, num_worlds, obs_size), jnp.float32),
         action=jnp.zeros((rows, num_worlds), jnp.uint8),
@@ -62,6 +78,7 @@ def init(rows: int, num_worlds: int, obs_size: int) -> ReplayState:
         last=jnp.zeros((rows, num_worlds), bool),
         insert=jnp.zeros((), jnp.int32),
         size=jnp.zeros((), jnp.int32),
+        memory=jax.tree.map(lambda m: jnp.zeros((rows, *m.shape), m.dtype), memory),
     )
 
 
@@ -73,7 +90,8 @@ def transition_bytes(obs_size: int) -> int:
 def bytes_per_transition(state: ReplayState) -> float:
     """Bytes of the buffer arrays divided by the transitions it holds."""
     rows, worlds = state.action.shape
-    total = sum(x.nbytes for x in (state.obs, state.action, state.reward, state.terminated, state.last))
+    arrays = (state.obs, state.action, state.reward, state.terminated, state.last, *jax.tree.leaves(state.memory))
+    total = sum(x.nbytes for x in arrays)
     return total / (rows * worlds)
 
 
@@ -84,8 +102,10 @@ def add(
     reward: jax.Array,
     terminated: jax.Array,
     last: jax.Array,
+    memory: Any = (),
 ) -> ReplayState:
-    """Writes one row: every world's transition of one env step."""
+    """Writes one row: every world's transition of one env step (and ``memory``, the memory each world's
+    action was chosen with, for a buffer that stores one)."""
     rows, worlds, obs_size = state.obs.shape
     chex.assert_shape(obs, (worlds, obs_size))
     chex.assert_shape([action, reward, terminated, last], (worlds,))
@@ -96,6 +116,7 @@ def add(
         reward=jax.lax.dynamic_update_index_in_dim(state.reward, reward.astype(jnp.float32), i, 0),
         terminated=jax.lax.dynamic_update_index_in_dim(state.terminated, terminated, i, 0),
         last=jax.lax.dynamic_update_index_in_dim(state.last, last, i, 0),
+        memory=jax.tree.map(lambda rows_, m: jax.lax.dynamic_update_index_in_dim(rows_, m, i, 0), state.memory, memory),
         insert=(i + 1) % rows,
         size=jnp.minimum(state.size + 1, rows),
     )
@@ -106,16 +127,84 @@ def num_strata(batch_size: int, num_worlds: int) -> int:
     return math.gcd(batch_size, num_worlds)
 
 
-def _draw(state: ReplayState, key: jax.Array, count: int, n_step: int, first_world: int, group: int):
-    """``count`` (row, world) picks among the ``group`` local worlds from ``first_world`` on."""
+def _draw(state: ReplayState, key: jax.Array, count: int, span: int, first_world: int, group: int, skip_seams: bool):
+    """``count`` (row, world) picks among the ``group`` local worlds from ``first_world`` on, each with the
+    ``span`` rows after it written (and, with ``skip_seams``, not a truncated transition)."""
     rows = state.action.shape[0]
     k_age, k_world = jax.random.split(key)
-    sampleable_rows = jnp.maximum(state.size - n_step, 1)
+    sampleable_rows = jnp.maximum(state.size - span, 1)
     age = jax.random.randint(k_age, (count,), 0, sampleable_rows)  # 0 = oldest row
     row = (state.insert - state.size + age) % rows
     world = first_world + jax.random.randint(k_world, (count,), 0, group)
-    valid = (state.size > n_step) & ~(state.last[row, world] & ~state.terminated[row, world])
+    valid = jnp.broadcast_to(state.size > span, (count,))
+    if skip_seams:
+        valid = valid & ~(state.last[row, world] & ~state.terminated[row, world])
     return row, world, valid
+
+
+def _stratified_picks(
+    state: ReplayState,
+    key: jax.Array,
+    batch_size: int,
+    span: int,
+    first_stratum: jax.Array | int,
+    total_worlds: int | None,
+    skip_seams: bool = True,
+):
+    """The (row, world, valid) picks of a stratified batch that fall in the worlds ``state`` holds.
+
+    The ``total_worlds`` worlds are split into ``num_strata(batch_size,
+    total_worlds)`` equal groups; group ``s`` gives its share of the batch,
+    drawn with ``fold_in(key, s)``, each pick redrawn while invalid for a few
+    rounds (``_draw``).  ``state`` may be one device's block of consecutive
+    groups, starting at group ``first_stratum``.
+    """
+    rows, worlds = state.action.shape
+    total_worlds = worlds if total_worlds is None else total_worlds
+    total_strata = num_strata(batch_size, total_worlds)
+    per_stratum = batch_size // total_strata
+    group = total_worlds // total_strata  # worlds per group
+    local_strata = worlds // group
+
+    def draws(local: jax.Array):
+        keys = jax.random.split(jax.random.fold_in(key, first_stratum + local), _REJECTION_ROUNDS)
+        first_world = local * group
+        row, world, valid = _draw(state, keys[0], per_stratum, span, first_world, group, skip_seams)
+        for k in keys[1:]:
+            r2, w2, v2 = _draw(state, k, per_stratum, span, first_world, group, skip_seams)
+            row, world, valid = (jnp.where(valid, row, r2), jnp.where(valid, world, w2), valid | v2)
+        return row, world, valid
+
+    return (x.reshape(-1) for x in jax.vmap(draws)(jnp.arange(local_strata)))
+
+
+def n_step_returns(rewards, terminated, last, gamma: float):
+    """The n-step return of transitions from the ``n`` rows after each, stopping at the episode's end.
+
+    Args:
+      rewards, terminated, last: sequences of ``n`` arrays of one shape, row ``k`` after each transition
+        (``k`` = 0: the transition itself).
+      gamma: discount.
+
+    Returns:
+      (reward sum, discount gamma^m or 0 where the return ended in a terminal state, offset m of the
+      bootstrap row).  A truncated transition's successor is not stored, so a return that reaches one
+      (k >= 1) stops before it and bootstraps from the row at the seam.
+    """
+    reward = jnp.zeros(rewards[0].shape)
+    discount = jnp.ones(rewards[0].shape)
+    alive = jnp.ones(rewards[0].shape, bool)  # the return has not ended yet
+    boot = jnp.zeros(rewards[0].shape, jnp.int32)
+    ended_terminal = jnp.zeros(rewards[0].shape, bool)
+    for k, (r_k, term, last_k) in enumerate(zip(rewards, terminated, last, strict=True)):
+        truncation_seam = last_k & ~term
+        take = alive & ~(truncation_seam & (k > 0))
+        reward = reward + jnp.where(take, discount * r_k, 0.0)
+        discount = jnp.where(take, discount * gamma, discount)
+        boot = jnp.where(take, k + 1, boot)
+        ended_terminal = ended_terminal | (take & term)
+        alive = take & ~last_k
+    return reward, jnp.where(ended_terminal, 0.0, discount), boot
 
 
 def sample_block(
@@ -148,50 +237,65 @@ def sample_block(
     Returns:
       A ``Batch`` of ``batch_size * worlds here / total_worlds`` transitions.
     """
-    rows, worlds = state.action.shape
-    total_worlds = worlds if total_worlds is None else total_worlds
-    total_strata = num_strata(batch_size, total_worlds)
-    per_stratum = batch_size // total_strata
-    group = total_worlds // total_strata  # worlds per group
-    local_strata = worlds // group
-
-    def draws(local: jax.Array):
-        keys = jax.random.split(jax.random.fold_in(key, first_stratum + local), _REJECTION_ROUNDS)
-        first_world = local * group
-        row, world, valid = _draw(state, keys[0], per_stratum, n_step, first_world, group)
-        for k in keys[1:]:
-            r2, w2, v2 = _draw(state, k, per_stratum, n_step, first_world, group)
-            row, world, valid = (jnp.where(valid, row, r2), jnp.where(valid, world, w2), valid | v2)
-        return row, world, valid
-
-    row, world, valid = (x.reshape(-1) for x in jax.vmap(draws)(jnp.arange(local_strata)))
-    count = row.shape[0]
-
-    reward = jnp.zeros(count)
-    discount = jnp.ones(count)
-    alive = jnp.ones(count, bool)  # the return has not ended yet
-    boot = jnp.zeros(count, jnp.int32)  # offset m of the bootstrap row
-    ended_terminal = jnp.zeros(count, bool)
-    for k in range(n_step):
-        r_k = (row + k) % rows
-        term, last = state.terminated[r_k, world], state.last[r_k, world]
-        truncation_seam = last & ~term
-        # A truncated transition's successor is not stored: stop before it (k >= 1).
-        take = alive & ~(truncation_seam & (k > 0))
-        reward = reward + jnp.where(take, discount * state.reward[r_k, world], 0.0)
-        discount = jnp.where(take, discount * gamma, discount)
-        boot = jnp.where(take, k + 1, boot)
-        ended_terminal = ended_terminal | (take & term)
-        alive = take & ~last
+    rows = state.action.shape[0]
+    row, world, valid = _stratified_picks(state, key, batch_size, n_step, first_stratum, total_worlds)
+    after = [(row + k) % rows for k in range(n_step)]
+    reward, discount, boot = n_step_returns(
+        [state.reward[r, world] for r in after],
+        [state.terminated[r, world] for r in after],
+        [state.last[r, world] for r in after],
+        gamma,
+    )
     next_row = (row + boot) % rows
     return Batch(
         obs=state.obs[row, world],
         action=state.action[row, world].astype(jnp.int32),
         reward=reward,
-        discount=jnp.where(ended_terminal, 0.0, discount),
+        discount=discount,
         next_obs=state.obs[next_row, world],
         weight=valid.astype(jnp.float32),
     )
+
+
+def sample_sequence_block(
+    state: ReplayState,
+    key: jax.Array,
+    batch_size: int,
+    length: int,
+    first_stratum: jax.Array | int = 0,
+    total_worlds: int | None = None,
+) -> Sequences:
+    """``sample_sequences``' part drawn from the worlds ``state`` holds (``sample_block``'s strata)."""
+    rows = state.action.shape[0]
+    row, world, valid = _stratified_picks(
+        state, key, batch_size, length - 1, first_stratum, total_worlds, skip_seams=False
+    )
+    # Before ``length`` rows are written no sequence is valid; its steps past the newest row repeat that
+    # row, so the learner never reads an unwritten (all-zero) observation, even at weight 0.
+    oldest = state.insert - state.size
+    age = (row - oldest) % rows
+    seq = (oldest + jnp.minimum(age[:, None] + jnp.arange(length), jnp.maximum(state.size - 1, 0))) % rows  # (B, S)
+    cols = world[:, None]
+    return Sequences(
+        obs=state.obs[seq, cols],
+        action=state.action[seq, cols].astype(jnp.int32),
+        reward=state.reward[seq, cols],
+        terminated=state.terminated[seq, cols],
+        last=state.last[seq, cols],
+        memory=jax.tree.map(lambda m: m[row, world], state.memory),
+        weight=valid.astype(jnp.float32),
+    )
+
+
+def sample_sequences(state: ReplayState, key: jax.Array, batch_size: int, length: int) -> Sequences:
+    """``batch_size`` runs of ``length`` consecutive rows of one world each, with the memory stored at the first.
+
+    Uniform over the start rows that have ``length - 1`` rows written after
+    them, stratified over world groups as ``sample`` is.  A sequence may cross
+    episode seams: ``last`` marks them, and the learner starts the memory again
+    after each (``losses.make_sequence_loss``).
+    """
+    return sample_sequence_block(state, key, batch_size, length)
 
 
 def sample(state: ReplayState, key: jax.Array, batch_size: int, n_step: int, gamma: float) -> Batch:

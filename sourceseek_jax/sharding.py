@@ -15,7 +15,6 @@ Host devices on CPU must be chosen before JAX starts (``hostdevices``).
 from __future__ import annotations
 
 import dataclasses
-import functools
 from collections.abc import Callable
 
 import jax
@@ -156,32 +155,43 @@ def replay_specs(state: replay_lib.ReplayState) -> replay_lib.ReplayState:
         last=world_cols,
         insert=P(),
         size=P(),
+        memory=jax.tree.map(lambda _: world_cols, state.memory),
     )
+
+
+def shard_sampler(mesh: Mesh, sample_block: Callable) -> Callable:
+    """``sample(state, key, batch_size, *args)`` from ``sample_block`` (``replay.sample_block`` or
+    ``replay.sample_sequence_block``) with each device drawing from its own world columns.
+
+    Gives the same batch as the block sampler on the whole buffer, its leading
+    axis split over the devices, without moving replay rows between devices.
+    """
+
+    def sample(state: replay_lib.ReplayState, key: jax.Array, batch_size: int, *args):
+        n = mesh.shape[WORLDS]
+        total_worlds = state.action.shape[1]
+        strata_per_device = replay_lib.num_strata(batch_size, total_worlds) // n
+
+        def local(block, k):
+            first = jax.lax.axis_index(WORLDS) * strata_per_device
+            return sample_block(block, k, batch_size, *args, first, total_worlds)
+
+        in_specs = (replay_specs(state), P())
+        return jax.shard_map(local, mesh=mesh, in_specs=in_specs, out_specs=P(WORLDS))(state, key)
+
+    return sample
 
 
 def sample_sharded(
     mesh: Mesh, state: replay_lib.ReplayState, key: jax.Array, batch_size: int, n_step: int, gamma: float
 ) -> replay_lib.Batch:
-    """``replay.sample`` with each device drawing from its own world columns.
-
-    Gives the same batch as ``replay.sample`` on the whole buffer, its leading
-    axis split over the devices, without moving replay rows between devices.
-    """
-    n = mesh.shape[WORLDS]
-    total_worlds = state.action.shape[1]
-    strata_per_device = replay_lib.num_strata(batch_size, total_worlds) // n
-
-    def local(block, k):
-        first = jax.lax.axis_index(WORLDS) * strata_per_device
-        return replay_lib.sample_block(block, k, batch_size, n_step, gamma, first, total_worlds)
-
-    batch_spec = P(WORLDS)
-    out_specs = replay_lib.Batch(*(batch_spec,) * len(replay_lib.Batch.__dataclass_fields__))
-    return jax.shard_map(local, mesh=mesh, in_specs=(replay_specs(state), P()), out_specs=out_specs)(state, key)
+    """``replay.sample`` with each device drawing from its own world columns (``shard_sampler``)."""
+    return shard_sampler(mesh, replay_lib.sample_block)(state, key, batch_size, n_step, gamma)
 
 
-def sampler(mesh: Mesh | None):
-    """``sample(state, key, batch_size, n_step, gamma)`` for this mesh (plain without one)."""
+def sampler(mesh: Mesh | None, sequences: bool = False):
+    """``replay.sample`` (``sample(state, key, batch_size, n_step, gamma)``), or with ``sequences``
+    ``replay.sample_sequences`` (``sample(state, key, batch_size, length)``), for this mesh."""
     if mesh is None or mesh.shape[WORLDS] == 1:
-        return replay_lib.sample
-    return functools.partial(sample_sharded, mesh)
+        return replay_lib.sample_sequences if sequences else replay_lib.sample
+    return shard_sampler(mesh, replay_lib.sample_sequence_block if sequences else replay_lib.sample_block)

@@ -65,6 +65,7 @@ def pytest_unconfigure(config):
 #: them a second time at once on the other worker.
 SLOW_FILES = (
     "test_training.py",
+    "test_memory.py",
     "test_baselines.py",
     "test_distributed.py",
     "test_reliability.py",

@@ -52,9 +52,9 @@ def test_act_is_greedy_at_eps_0_and_uniform_at_eps_1(small):
     cfg, net, params = small
     act = jax.jit(make_act(net))
     obs = jax.random.uniform(jax.random.key(2), (4000, observation.size(cfg.env)), minval=0.1)
-    greedy = act(params, obs, jax.random.key(3), 0.0)
+    greedy = act(params, (), obs, jax.random.key(3), 0.0)[0]
     np.testing.assert_array_equal(greedy, jnp.argmax(net.apply(params, obs), -1))
-    random = act(params, obs, jax.random.key(3), 1.0)
+    random = act(params, (), obs, jax.random.key(3), 1.0)[0]
     counts = np.bincount(np.asarray(random), minlength=7)
     assert counts.min() > 4000 / 7 * 0.8
 
@@ -70,12 +70,12 @@ def test_a_guide_takes_its_share_of_the_exploratory_actions(small):
         return jax.jit(make_act(net, explore_guide=share, guide_actions=always_down))
 
     # Every exploratory action is the guide's; none when greedy.
-    np.testing.assert_array_equal(guided(1.0)(params, obs, key, 1.0), 5)
-    np.testing.assert_array_equal(guided(1.0)(params, obs, key, 0.0), plain(params, obs, key, 0.0))
+    np.testing.assert_array_equal(guided(1.0)(params, (), obs, key, 1.0)[0], 5)
+    np.testing.assert_array_equal(guided(1.0)(params, (), obs, key, 0.0)[0], plain(params, (), obs, key, 0.0)[0])
     # A share of 0 is the plain epsilon-greedy act, draw for draw.
-    np.testing.assert_array_equal(guided(0.0)(params, obs, key, 1.0), plain(params, obs, key, 1.0))
+    np.testing.assert_array_equal(guided(0.0)(params, (), obs, key, 1.0)[0], plain(params, (), obs, key, 1.0)[0])
     # Half of them: the guide's action gets 1/2 + 1/2 * 1/7 of the draws, each other one 1/14.
-    counts = np.bincount(np.asarray(guided(0.5)(params, obs, key, 1.0)), minlength=7) / 4000
+    counts = np.bincount(np.asarray(guided(0.5)(params, (), obs, key, 1.0)[0]), minlength=7) / 4000
     assert counts[5] == pytest.approx(0.5 + 0.5 / 7, abs=0.03)
     assert np.all(np.abs(np.delete(counts, 5) - 0.5 / 7) < 0.02)
 
@@ -116,11 +116,13 @@ def test_greedy_acting_follows_the_guide_bonus():
     key = jax.random.key(3)
     # A bonus far above any Q-value gap: the greedy action is the belief follower's.
     follower = functools.partial(guide.actions, net.env_config)
-    greedy = jax.jit(make_act(net, guide_bonus=100.0, guide_actions=follower))(params, obs, key, 0.0)
+    greedy = jax.jit(make_act(net, guide_bonus=100.0, guide_actions=follower))(params, (), obs, key, 0.0)[0]
     assert [NAMES[int(a)] for a in greedy] == [action for *_, action in BELIEF_CASES]
-    np.testing.assert_array_equal(jax.jit(make_act(net))(params, obs, key, 0.0), jnp.argmax(net.apply(params, obs), -1))
+    np.testing.assert_array_equal(
+        jax.jit(make_act(net))(params, (), obs, key, 0.0)[0], jnp.argmax(net.apply(params, obs), -1)
+    )
     # Exploration is untouched: at eps 1 both draw the same uniform actions.
     np.testing.assert_array_equal(
-        jax.jit(make_act(net, guide_bonus=100.0, guide_actions=follower))(params, obs, key, 1.0),
-        jax.jit(make_act(net))(params, obs, key, 1.0),
+        jax.jit(make_act(net, guide_bonus=100.0, guide_actions=follower))(params, (), obs, key, 1.0)[0],
+        jax.jit(make_act(net))(params, (), obs, key, 1.0)[0],
     )

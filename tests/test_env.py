@@ -49,6 +49,23 @@ def test_step_updates_history_and_horizon(env, env_config, reset):
     assert float(state.metrics["altitude_m"]) == float(state.data.qpos[2]) == float(state.obs[layout["altitude"]][0])
 
 
+def test_without_a_history_the_observation_holds_the_reading_now_only():
+    from sourceseek_jax.agents.baselines import baseline_policies, chemotaxis_policy
+
+    cfg = EnvConfig(num_trees=0, history_length=0)
+    env = SourceSeekEnv(cfg)
+    state = jax.jit(env.reset)(jax.random.key(3))
+    layout = observation.layout(cfg)
+    assert layout["signal_history"] == layout["action_history"] == slice(1, 1)  # empty, right after the reading
+    for _ in range(2):
+        state = jax.jit(env.step)(state, jnp.int32(0))
+    assert state.obs.shape == (observation.size(cfg),) == (observation.size(EnvConfig()) - 4 * 8,)
+    # The chemotaxis searchers compare two readings: not offered without the previous one.
+    assert "chemotaxis" not in baseline_policies(cfg) and "gradient" in baseline_policies(cfg)
+    with pytest.raises(ValueError, match="history_length must be > 0"):
+        chemotaxis_policy(cfg)
+
+
 def test_search_time_adds_its_steps_to_the_horizon():
     # 10 s of search time at 0.2 s per step: 50 steps more than the k d0 flight alone, under the cap.
     cfg = EnvConfig(num_trees=0, search_time_s=10.0)

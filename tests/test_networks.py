@@ -81,7 +81,7 @@ def test_a_new_network_is_one_module_and_one_registry_entry(monkeypatch):
 
     from .conftest import tiny_config
 
-    with pytest.raises(ValueError, match="^network must be one of mlp, got 'linear'"):
+    with pytest.raises(ValueError, match="^network must be one of mlp, gru, got 'linear'"):
         tiny_config(network="linear")
     monkeypatch.setitem(config_lib.NETWORKS, "linear", "tests.linear_q:make")
     config = tiny_config(network="linear", learning_starts=1)

@@ -47,6 +47,21 @@ def test_sharded_sample_is_the_plain_sample(batch_size):
         np.testing.assert_array_equal(np.asarray(getattr(split, field.name)), np.asarray(getattr(plain, field.name)))
 
 
+def test_sharded_sequences_are_the_plain_sequences():
+    from .test_memory import _episodes_replay
+
+    state, _ = _episodes_replay(rows=12, steps=15, worlds=8)
+    mesh = sharding.make_mesh(2)
+    placed = sharding.Placement(mesh, sharding.replay_columns).put(state)
+    assert placed.memory.sharding.spec[1] == sharding.WORLDS  # the stored memory lives with its worlds
+    key = jax.random.key(7)
+    plain = jax.jit(lambda s, k: sharding.sampler(None, sequences=True)(s, k, 16, 5))(state, key)
+    split = jax.jit(lambda s, k: sharding.sampler(mesh, sequences=True)(s, k, 16, 5))(placed, key)
+    assert split.obs.sharding.spec[0] == sharding.WORLDS
+    for field in dataclasses.fields(replay.Sequences):
+        np.testing.assert_array_equal(np.asarray(getattr(split, field.name)), np.asarray(getattr(plain, field.name)))
+
+
 @pytest.mark.float_sensitive
 def test_one_and_two_devices_train_alike():
     one = make_train(SMALL, sharding.make_mesh(1))

@@ -44,7 +44,12 @@ def chemotaxis_policy(config: EnvConfig, avoid: bool = False) -> FunctionPolicy:
 
     With ``avoid``, a heading whose depth ray sees a trunk closer than 1.5 m is
     replaced by the clearest other one.
+
+    Raises:
+      ValueError: an observation without the previous reading (``history_length`` 0).
     """
+    if not config.history_length:
+        raise ValueError("chemotaxis compares the reading with the previous one: history_length must be > 0")
     lay = observation.layout(config)
     horizontal = jnp.asarray(HORIZONTAL)
 
@@ -369,11 +374,14 @@ def oracle_policy(config: EnvConfig) -> FunctionPolicy:
 def baseline_policies(config: EnvConfig, task: EnvConfig | None = None) -> dict[str, FunctionPolicy]:
     """Every classical searcher, by name, for worlds of ``config``; those that model the
     sensor assume ``task``'s ranges (default: ``config``'s), as ``SourceSeekEnv`` does.
-    ``belief`` only where the drone keeps an onboard filter (``belief_particles`` > 0)."""
+    ``belief`` only where the drone keeps an onboard filter (``belief_particles`` > 0); the chemotaxis
+    searchers, which compare the reading with the previous one in the observation, only where it holds
+    one (``history_length`` > 0)."""
+    remembers = config.history_length > 0
     policies = {
         "random": random_policy(config),
-        "chemotaxis": chemotaxis_policy(config),
-        "chemotaxis_avoid": chemotaxis_policy(config, avoid=True),
+        "chemotaxis": chemotaxis_policy(config) if remembers else None,
+        "chemotaxis_avoid": chemotaxis_policy(config, avoid=True) if remembers else None,
         "gradient": gradient_policy(config),
         "ranging": ranging_policy(config),
         "particle_filter": particle_filter_policy(config, task=task),

@@ -43,6 +43,15 @@ def td_targets(
     return reward + discount * bootstrap
 
 
+def _weighted_loss(cfg: TrainConfig, err: jax.Array, weight: jax.Array) -> jax.Array:
+    """The ``weight``-ed mean of the Huber (or squared) TD errors ``err``; weight 0 does not count."""
+    if cfg.loss == "huber":
+        per_sample = optax.huber_loss(err, delta=cfg.huber_delta)
+    else:
+        per_sample = 0.5 * err**2
+    return jnp.sum(weight * per_sample) / jnp.maximum(jnp.sum(weight), 1.0)
+
+
 def make_loss(cfg: TrainConfig, network, guide_actions: Callable | None = None) -> Callable:
     """``loss(params, target_params, batch) -> (loss, mean Q of the actions taken)``.
 
@@ -67,12 +76,75 @@ def make_loss(cfg: TrainConfig, network, guide_actions: Callable | None = None) 
         target = jax.lax.stop_gradient(
             td_targets(batch.reward, batch.discount, next_target, next_online, cfg.double_dqn, next_bonus)
         )
-        err = q_taken - target
-        if cfg.loss == "huber":
-            per_sample = optax.huber_loss(err, delta=cfg.huber_delta)
-        else:
-            per_sample = 0.5 * err**2
-        mean = jnp.sum(batch.weight * per_sample) / jnp.maximum(jnp.sum(batch.weight), 1.0)
-        return mean, jnp.mean(q_taken)
+        return _weighted_loss(cfg, q_taken - target, batch.weight), jnp.mean(q_taken)
+
+    return loss
+
+
+def _taken(q: jax.Array, index: jax.Array) -> jax.Array:
+    """``q`` (..., A) at ``index`` (...) along its last axis."""
+    return jnp.take_along_axis(q, index[..., None], axis=-1)[..., 0]
+
+
+def make_sequence_loss(cfg: TrainConfig, network, guide_actions: Callable | None = None) -> Callable:
+    """``loss(params, target_params, sequences) -> (loss, mean Q of the actions taken)`` for a network with
+    memory (``networks.RecurrentNetwork``), learned from replayed sequences as R2D2 does.
+
+    Each sequence (``replay.Sequences``: ``burn_in + sequence_length + n_step`` rows) starts from the
+    memory stored with its first row.  The first ``burn_in`` steps only bring that memory up to date
+    (the online network's, without gradient; the target network runs through them too); the next
+    ``sequence_length`` steps are learned from, each with the n-step TD target of ``make_loss``
+    (``replay.n_step_returns`` over the rows after it, Double DQN, the guide bonus on the bootstrap
+    action), whose bootstrap rows are the sequence's own.  The memory starts again from the initial
+    one after every episode seam (``last``).  A truncated step, whose successor is not stored, does not
+    count, nor does a sequence rejection failed to replace (weight 0).
+    """
+    if cfg.guide_bonus and guide_actions is None:
+        raise ValueError("make_sequence_loss: guide_bonus needs guide_actions")
+    burn, learn, n = cfg.burn_in, cfg.sequence_length, cfg.n_step
+
+    def loss(params, target_params, seqs: replay_lib.Sequences):
+        obs = jnp.swapaxes(seqs.obs, 0, 1)  # time-major (S, B, D)
+        last = jnp.swapaxes(seqs.last, 0, 1)
+        first = jnp.concatenate([jnp.zeros_like(last[:1]), last[:-1]], axis=0)  # a new episode begins here
+        memory = seqs.memory
+        if burn:
+            _, memory = network.apply(params, obs[:burn], memory, first[:burn])
+            memory = jax.lax.stop_gradient(memory)
+        q, _ = network.apply(params, obs[burn:], memory, first[burn:])  # (L + n, B, A)
+        q_target, _ = network.apply(target_params, obs, seqs.memory, first)
+        q_target = q_target[burn:]
+
+        def rows(x):  # (B, S) -> the n lists of rows k after each learned step, (L, B) each
+            x = jnp.swapaxes(x, 0, 1)[burn:]
+            return [x[k : k + learn] for k in range(n)]
+
+        reward, discount, boot = replay_lib.n_step_returns(
+            rows(seqs.reward), rows(seqs.terminated), rows(seqs.last), cfg.gamma
+        )
+        at = jnp.arange(learn)[:, None] + boot  # (L, B): the bootstrap step of each learned step
+        take_rows = jax.vmap(lambda x, i: x[i], in_axes=(1, 1), out_axes=1)  # (T, B, A), (L, B) -> (L, B, A)
+        next_target = take_rows(q_target, at)
+        next_online = take_rows(jax.lax.stop_gradient(q), at) if cfg.double_dqn else next_target
+        next_bonus = None
+        if cfg.guide_bonus:
+            next_bonus = take_rows(guide.bonus(guide_actions(obs[burn:]), cfg.guide_bonus), at)
+        flat = lambda x: x.reshape(-1, *x.shape[2:])  # noqa: E731  (L, B, ...) -> (L B, ...)
+        target = jax.lax.stop_gradient(
+            td_targets(
+                flat(reward),
+                flat(discount),
+                flat(next_target),
+                flat(next_online),
+                cfg.double_dqn,
+                None if next_bonus is None else flat(next_bonus),
+            )
+        )
+        action = jnp.swapaxes(seqs.action, 0, 1)[burn : burn + learn]
+        q_taken = _taken(q[:learn], action)  # (L, B)
+        terminated = jnp.swapaxes(seqs.terminated, 0, 1)[burn : burn + learn]
+        truncated = last[burn : burn + learn] & ~terminated
+        weight = flat(jnp.where(truncated, 0.0, seqs.weight[None, :]))
+        return _weighted_loss(cfg, flat(q_taken) - target, weight), jnp.mean(q_taken)
 
     return loss

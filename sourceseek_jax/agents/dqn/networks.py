@@ -63,6 +63,35 @@ class CircularConv(nn.Module):
         return _Taps(self.features, self.kernel, self.stride, name="Conv_0")(x)
 
 
+def _trunk(env_config: EnvConfig, conv_features: Sequence[int], obs: jax.Array) -> jax.Array:
+    """(..., F): the conv features of the depth ring beside the flat terms (``observation.network_inputs``).
+
+    Called inside a module's ``nn.compact`` method, so its layers are that module's own (``CircularConv_i``)."""
+    x, flat = observation.network_inputs(env_config, obs)
+    for i, channels in enumerate(conv_features):
+        x = nn.relu(CircularConv(channels, stride=2 if i < 2 else 1)(x))
+    return jnp.concatenate([x.reshape(x.shape[:-2] + (-1,)), flat], axis=-1)
+
+
+def _dense(x: jax.Array, widths: Sequence[int], layer_norm: bool) -> jax.Array:
+    """Dense layers of ``widths``, each followed by an optional layer norm and a ReLU (the caller's layers)."""
+    for width in widths:
+        x = nn.Dense(width)(x)
+        if layer_norm:
+            x = nn.LayerNorm()(x)
+        x = nn.relu(x)
+    return x
+
+
+def _head(x: jax.Array, dueling: bool) -> jax.Array:
+    """(..., 7) Q-values: one dense layer, or value and advantage streams."""
+    if dueling:
+        value = nn.Dense(1)(x)
+        advantage = nn.Dense(NUM_ACTIONS)(x)
+        return value + advantage - advantage.mean(axis=-1, keepdims=True)
+    return nn.Dense(NUM_ACTIONS)(x)
+
+
 class QNetwork(nn.Module):
     """Q-values of the seven actions from one observation vector (or a batch).
 
@@ -82,30 +111,114 @@ class QNetwork(nn.Module):
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
-        x, flat = observation.network_inputs(self.env_config, obs)
-        for i, channels in enumerate(self.conv_features):
-            x = nn.relu(CircularConv(channels, stride=2 if i < 2 else 1)(x))
-        x = jnp.concatenate([x.reshape(x.shape[:-2] + (-1,)), flat], axis=-1)
-        for width in self.hidden:
-            x = nn.Dense(width)(x)
-            if self.layer_norm:
-                x = nn.LayerNorm()(x)
-            x = nn.relu(x)
-        if self.dueling:
-            value = nn.Dense(1)(x)
-            advantage = nn.Dense(NUM_ACTIONS)(x)
-            return value + advantage - advantage.mean(axis=-1, keepdims=True)
-        return nn.Dense(NUM_ACTIONS)(x)
+        x = _trunk(self.env_config, self.conv_features, obs)
+        return _head(_dense(x, self.hidden, self.layer_norm), self.dueling)
+
+
+class _ResettingGRU(nn.Module):
+    """One GRU step that starts from the initial (zero) memory where ``first`` is set (an episode's first step)."""
+
+    size: int
+
+    @nn.compact
+    def __call__(self, memory: jax.Array, inputs: tuple[jax.Array, jax.Array]):
+        x, first = inputs
+        memory = jnp.where(first[..., None], jnp.zeros_like(memory), memory)
+        return nn.GRUCell(self.size)(memory, x)
+
+
+class RecurrentQNetwork(nn.Module):
+    """Q-values from a sequence of observations, through a GRU: the ``gru`` network.
+
+    The layers of ``QNetwork`` with a GRU of ``memory_size`` after the first
+    dense layer: conv trunk and flat terms, ``hidden[0]``, the GRU, then
+    ``hidden[1:]`` and the head.  Everything but the GRU reads one observation
+    at a time, so it runs on the whole sequence at once and only the GRU steps
+    through time (``nn.scan``).
+
+    Time is the leading axis: ``obs`` (T, ..., size), ``memory`` (..., memory_size)
+    before the first of them (default: the initial memory), ``first`` (T, ...)
+    marks the steps that begin an episode, where the memory starts again from
+    the initial one.  Returns (T, ..., 7) Q-values and the memory after the last.
+    """
+
+    env_config: EnvConfig
+    conv_features: Sequence[int] = (16, 32, 16)
+    hidden: Sequence[int] = (512, 64)
+    memory_size: int = 64
+    dueling: bool = False
+    layer_norm: bool = False
+
+    def initial_memory(self, batch_shape: tuple[int, ...] = ()) -> jax.Array:
+        """The memory before an episode's first step: zeros (..., memory_size)."""
+        return jnp.zeros((*batch_shape, self.memory_size))
+
+    @nn.compact
+    def __call__(self, obs: jax.Array, memory: jax.Array | None = None, first: jax.Array | None = None):
+        x = _dense(_trunk(self.env_config, self.conv_features, obs), self.hidden[:1], self.layer_norm)
+        memory = self.initial_memory(obs.shape[1:-1]) if memory is None else memory
+        first = jnp.zeros(obs.shape[:-1], bool) if first is None else first
+        scan = nn.scan(_ResettingGRU, variable_broadcast="params", split_rngs={"params": False})
+        memory, y = scan(self.memory_size, name="GRU")(memory, (x, first))
+        return _head(_dense(y, self.hidden[1:], self.layer_norm), self.dueling), memory
 
 
 class Network(Protocol):
-    """What the learner needs of a Q-network (a Flax module is one): nothing of its insides."""
+    """What the learner needs of a feedforward Q-network (a Flax module is one): nothing of its insides."""
 
     def init(self, key: jax.Array, obs: jax.Array) -> Any:
         """Parameters for observations shaped like ``obs`` (..., size)."""
 
     def apply(self, params: Any, obs: jax.Array) -> jax.Array:
         """(..., 7) Q-values of ``obs`` (..., size)."""
+
+
+class RecurrentNetwork(Protocol):
+    """What the learner needs of a Q-network with memory (``RecurrentQNetwork`` is one).
+
+    Its memory is any pytree of arrays whose leaves lead with the batch shape;
+    it learns from sequences (``losses.make_sequence_loss``), acts one step at
+    a time, and the learner stores its memory in the replay beside each
+    observation (R2D2's stored state).
+    """
+
+    def init(self, key: jax.Array, obs: jax.Array) -> Any:
+        """Parameters for a sequence ``obs`` (T, ..., size)."""
+
+    def initial_memory(self, batch_shape: tuple[int, ...] = ()) -> Any:
+        """The memory before an episode's first step, for a batch of ``batch_shape``."""
+
+    def apply(self, params: Any, obs: jax.Array, memory: Any = None, first: jax.Array | None = None):
+        """((T, ..., 7) Q-values, the memory after the last step) of the sequence ``obs`` (T, ..., size) from
+        ``memory``, starting again from the initial memory at each step ``first`` (T, ...) marks."""
+
+
+def has_memory(network: Network | RecurrentNetwork) -> bool:
+    """Whether ``network`` carries memory from step to step (it has ``initial_memory``)."""
+    return hasattr(network, "initial_memory")
+
+
+def initial_memory(network: Network | RecurrentNetwork, batch_shape: tuple[int, ...] = ()) -> Any:
+    """``network``'s memory before an episode, for ``batch_shape`` worlds; ``()`` (nothing) without memory."""
+    return network.initial_memory(batch_shape) if has_memory(network) else ()
+
+
+def q_step(network: Network | RecurrentNetwork, params, obs: jax.Array, memory) -> tuple[jax.Array, Any]:
+    """One step of acting: ((..., 7) Q-values of ``obs`` (..., size), the memory after it)."""
+    if not has_memory(network):
+        return network.apply(params, obs), memory
+    q, memory = network.apply(params, obs[None], memory)
+    return q[0], memory
+
+
+def reset_memory(network: Network | RecurrentNetwork, memory, done: jax.Array):
+    """``memory`` of a batch with the worlds ``done`` (...) marks back at the initial memory (a new episode)."""
+    if not has_memory(network):
+        return memory
+    start = initial_memory(network, done.shape)
+    return jax.tree.map(
+        lambda m, s: jnp.where(done.reshape(done.shape + (1,) * (m.ndim - done.ndim)), s, m), memory, start
+    )
 
 
 def make_network(config: Config) -> Network:
@@ -137,6 +250,30 @@ def make_mlp(config: Config) -> QNetwork:
     )
 
 
+def make_gru(config: Config) -> RecurrentQNetwork:
+    """The ``gru`` network: ``RecurrentQNetwork`` with the ``mlp``'s fields and ``memory_size``.
+
+    Raises:
+      ValueError: a replay too short to hold one of its sequences.
+    """
+    t = config.train
+    rows = t.burn_in + t.sequence_length + t.n_step
+    if config.replay_rows < rows:
+        need = rows * config.env.num_envs
+        raise ValueError(
+            f"replay_capacity must be >= (burn_in + sequence_length + n_step) * num_envs = {need} for the gru "
+            f"network, got {t.replay_capacity!r}"
+        )
+    return RecurrentQNetwork(
+        env_config=config.env,
+        conv_features=t.conv_features,
+        hidden=t.hidden,
+        memory_size=t.memory_size,
+        dueling=t.dueling,
+        layer_norm=t.layer_norm,
+    )
+
+
 def preferences(q: jax.Array, guide_actions: jax.Array | None, bonus: float) -> jax.Array:
     """What every greedy choice maximises: the Q-values ``q`` (..., A) plus ``bonus`` on the guide's action
     of each observation (``guide_actions`` (...), ``guide.actions``; unused when ``bonus`` is 0).
@@ -151,13 +288,17 @@ def preferences(q: jax.Array, guide_actions: jax.Array | None, bonus: float) -> 
 
 
 def make_policy(
-    network: Network, params, guide_bonus: float = 0.0, guide_actions: Callable | None = None
+    network: Network | RecurrentNetwork, params, guide_bonus: float = 0.0, guide_actions: Callable | None = None
 ) -> FunctionPolicy:
     """The greedy agent as a policy: the action of the largest Q-value, with ``guide_bonus`` on the guide's
-    action (``guide_actions(obs)``, ``preferences``; ``TrainConfig.guide_bonus``)."""
+    action (``guide_actions(obs)``, ``preferences``; ``TrainConfig.guide_bonus``).  A network with memory
+    keeps it in the policy's memory, from ``initial_memory`` at each episode's start."""
 
-    def act(obs, key):
+    def act(memory, obs, key):
+        q, memory = q_step(network, params, obs, memory)
         heading = guide_actions(obs) if guide_bonus else None
-        return jnp.argmax(preferences(network.apply(params, obs), heading, guide_bonus)).astype(jnp.int32)
+        return jnp.argmax(preferences(q, heading, guide_bonus)).astype(jnp.int32), memory
 
-    return memoryless(act)
+    if not has_memory(network):
+        return memoryless(lambda obs, key: act((), obs, key)[0])
+    return FunctionPolicy(init=lambda key: initial_memory(network), act=act)

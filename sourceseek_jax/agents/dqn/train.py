@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -24,8 +25,18 @@ from sourceseek_jax import replay as replay_lib
 from sourceseek_jax import reward as reward_lib
 from sourceseek_jax import sharding as sharding_lib
 from sourceseek_jax.actions import NUM_ACTIONS
-from sourceseek_jax.agents.dqn.losses import make_loss
-from sourceseek_jax.agents.dqn.networks import Network, make_network, make_policy, preferences
+from sourceseek_jax.agents.dqn.losses import make_loss, make_sequence_loss
+from sourceseek_jax.agents.dqn.networks import (
+    Network,
+    RecurrentNetwork,
+    has_memory,
+    initial_memory,
+    make_network,
+    make_policy,
+    preferences,
+    q_step,
+    reset_memory,
+)
 from sourceseek_jax.agents.policy import FunctionPolicy
 from sourceseek_jax.config import Config, TrainConfig
 from sourceseek_jax.env import EnvState, SourceSeekEnv
@@ -49,6 +60,7 @@ class Carry:
     env: EnvState
     key: jax.Array
     iteration: jax.Array  # () int32
+    memory: Any = ()  # the network's memory of each world before its next action; () without memory
 
 
 # Schedules -------------------------------------------------------------------
@@ -87,9 +99,15 @@ def guide_of(config: Config) -> Callable | None:
 
 
 def make_act(
-    network: Network, guide_bonus: float = 0.0, explore_guide: float = 0.0, guide_actions: Callable | None = None
+    network: Network | RecurrentNetwork,
+    guide_bonus: float = 0.0,
+    explore_guide: float = 0.0,
+    guide_actions: Callable | None = None,
 ) -> Callable:
-    """``act(params, obs, key, eps) -> actions``: epsilon-greedy over a batch.
+    """``act(params, memory, obs, key, eps) -> (actions, memory)``: epsilon-greedy over a batch.
+
+    ``memory`` is the network's memory of each world (``networks.initial_memory``; ``()`` without one),
+    returned as it is after this step's observation.
 
     The guide's action of each observation (``guide_actions(obs)``, say
     ``guide.actions`` of the task) is computed once and serves twice:
@@ -101,9 +119,10 @@ def make_act(
     if (guide_bonus or guided) and guide_actions is None:
         raise ValueError("make_act: guide_bonus and explore_guide need guide_actions")
 
-    def act(params, obs, key, eps):
+    def act(params, memory, obs, key, eps):
+        q, memory = q_step(network, params, obs, memory)
         heading = guide_actions(obs) if guide_bonus or guided else None
-        greedy = jnp.argmax(preferences(network.apply(params, obs), heading, guide_bonus), axis=-1)
+        greedy = jnp.argmax(preferences(q, heading, guide_bonus), axis=-1)
         k_explore, k_random = jax.random.split(key)
         explore = jax.random.uniform(k_explore, greedy.shape) < eps
         random_actions = jax.random.randint(k_random, greedy.shape, 0, NUM_ACTIONS)
@@ -111,17 +130,21 @@ def make_act(
             k_share = jax.random.split(jax.random.fold_in(key, 1))[0]
             use_guide = jax.random.uniform(k_share, greedy.shape) < explore_guide
             random_actions = jnp.where(use_guide, heading, random_actions)
-        return jnp.where(explore, random_actions, greedy).astype(jnp.int32)
+        return jnp.where(explore, random_actions, greedy).astype(jnp.int32), memory
 
     return act
 
 
 def make_update_step(
-    cfg: TrainConfig, network: Network, optimizer: optax.GradientTransformation, guide_actions: Callable | None = None
+    cfg: TrainConfig,
+    network: Network | RecurrentNetwork,
+    optimizer: optax.GradientTransformation,
+    guide_actions: Callable | None = None,
 ) -> Callable:
     """``update(train_state, batch) -> (train_state, metrics)``: one gradient step (``guide_actions`` for
-    the guide bonus's bootstrap action, ``losses.make_loss``)."""
-    loss_fn = make_loss(cfg, network, guide_actions)
+    the guide bonus's bootstrap action): of ``losses.make_loss`` on transitions, or for a network with memory
+    of ``losses.make_sequence_loss`` on sequences."""
+    loss_fn = (make_sequence_loss if has_memory(network) else make_loss)(cfg, network, guide_actions)
 
     def update(state: TrainState, batch: replay_lib.Batch):
         (loss, q_mean), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params, state.target_params, batch)
@@ -142,17 +165,32 @@ def make_update_step(
 METRIC_SUMS = ("episodes", "return_sum", "successes", "collisions", "nonfinite")
 
 
+def replay_draw(config: Config, network: Network | RecurrentNetwork, sample: Callable | None = None) -> Callable:
+    """``draw(replay, key)``: what one update learns from, drawn with ``sample`` (``sharding.sampler``'s, default
+    the single-device one): ``batch_size`` n-step transitions, or for a network with memory ``batch_size /
+    sequence_length`` sequences (at least one) of ``burn_in + sequence_length + n_step`` rows."""
+    cfg = config.train
+    if has_memory(network):
+        sample = sample or replay_lib.sample_sequences
+        count = max(1, cfg.batch_size // cfg.sequence_length)
+        length = cfg.burn_in + cfg.sequence_length + cfg.n_step
+        return lambda replay, key: sample(replay, key, count, length)
+    sample = sample or replay_lib.sample
+    return lambda replay, key: sample(replay, key, cfg.batch_size, cfg.n_step, cfg.gamma)
+
+
 def make_iteration(
-    config: Config, vec: AutoResetVecEnv, network: Network, optimizer, sample: Callable = replay_lib.sample
+    config: Config, vec: AutoResetVecEnv, network: Network | RecurrentNetwork, optimizer, sample: Callable | None = None
 ) -> Callable:
     """``iteration(carry, _) -> (carry, metrics)``: act, step, store, update.
 
-    ``sample`` draws the batches (``sharding.sampler`` gives the per-device one).
+    ``sample`` draws the batches (``sharding.sampler`` gives the per-device one; ``replay_draw``).
     """
     cfg = config.train
     guide_actions = guide_of(config)
     act = make_act(network, cfg.guide_bonus, cfg.explore_guide, guide_actions)
     update = make_update_step(cfg, network, optimizer, guide_actions)
+    draw = replay_draw(config, network, sample)
 
     def learn(train: TrainState, replay: replay_lib.ReplayState, key: jax.Array):
         if cfg.updates_per_iteration == 0:  # collection only
@@ -160,8 +198,7 @@ def make_iteration(
             return train, {"loss": zero, "q_mean": zero, "grad_norm": zero}
 
         def one(train, k):
-            batch = sample(replay, k, cfg.batch_size, cfg.n_step, cfg.gamma)
-            return update(train, batch)
+            return update(train, draw(replay, k))
 
         train, metrics = jax.lax.scan(one, train, jax.random.split(key, cfg.updates_per_iteration))
         return train, jax.tree.map(jnp.mean, metrics)
@@ -169,16 +206,19 @@ def make_iteration(
     def iteration(carry: Carry, _):
         key, k_act, k_learn = jax.random.split(carry.key, 3)
         eps = epsilon(carry.iteration, cfg.eps_max, cfg.eps_min, cfg.eps_stop_decay)
-        actions = act(carry.train.params, carry.env.obs, k_act, eps)
+        actions, memory = act(carry.train.params, carry.memory, carry.env.obs, k_act, eps)
         env = vec.step(carry.env, actions)
         done = env.terminated | env.truncated
+        memory = reset_memory(network, memory, done)  # a world that ended starts its next episode afresh
         before = {
             "distance_m": carry.env.distance_m,
             "clearance_m": carry.env.clearance_m,
             "altitude_m": carry.env.data.qpos[..., 2],
         }
         learning_reward = reward_lib.learning_reward(cfg, before, {**env.metrics, "reward": env.reward})
-        replay = replay_lib.add(carry.replay, carry.env.obs, actions, learning_reward, env.terminated, done)
+        replay = replay_lib.add(
+            carry.replay, carry.env.obs, actions, learning_reward, env.terminated, done, carry.memory
+        )
         # The update is computed every iteration and kept from learning_starts on.  A
         # lax.cond around it would pass the replay through a conditional, which XLA
         # copies (about 4 ms of every 27 ms iteration on one CPU device).
@@ -196,7 +236,8 @@ def make_iteration(
             "learning": learning.astype(f),
             **learn_metrics,
         }
-        return Carry(train=train, replay=replay, env=env, key=key, iteration=carry.iteration + 1), metrics
+        carry = Carry(train=train, replay=replay, env=env, key=key, iteration=carry.iteration + 1, memory=memory)
+        return carry, metrics
 
     return iteration
 
@@ -208,7 +249,7 @@ class Trainer:
     config: Config
     env: SourceSeekEnv
     vec: AutoResetVecEnv
-    network: Network
+    network: Network | RecurrentNetwork
     optimizer: optax.GradientTransformation
     init: Callable  # key -> Carry
     run_epoch: Callable  # Carry -> (Carry, epoch metrics)
@@ -247,6 +288,7 @@ def carry_specs(carry: Carry, seed_axis: bool = False) -> Carry:
         env=sharding_lib.split_on_worlds(carry.env, seed_axis),
         key=sharding_lib.replicated(carry.key),
         iteration=sharding_lib.replicated(carry.iteration),
+        memory=sharding_lib.split_on_worlds(carry.memory, seed_axis),
     )
 
 
@@ -283,7 +325,7 @@ def make_train(config: Config, mesh: Mesh | None = None) -> Trainer:
     optimizer = make_optimizer(config.train)
     if mesh is not None:
         sharding_lib.check_divisible(mesh, config.env.num_envs, config.train.batch_size)
-    iteration = make_iteration(config, vec, network, optimizer, sharding_lib.sampler(mesh))
+    iteration = make_iteration(config, vec, network, optimizer, sharding_lib.sampler(mesh, has_memory(network)))
     cfg = config.train
 
     def init_one(key: jax.Array) -> Carry:
@@ -296,8 +338,10 @@ def make_train(config: Config, mesh: Mesh | None = None) -> Trainer:
             opt_state=optimizer.init(params),
             updates=jnp.zeros((), jnp.int32),
         )
-        replay = replay_lib.init(config.replay_rows, config.env.num_envs, observation.size(config.env))
-        return Carry(train=train, replay=replay, env=env_state, key=k_loop, iteration=jnp.zeros((), jnp.int32))
+        memory = initial_memory(network, (config.env.num_envs,))
+        replay = replay_lib.init(config.replay_rows, config.env.num_envs, observation.size(config.env), memory)
+        zero = jnp.zeros((), jnp.int32)
+        return Carry(train=train, replay=replay, env=env_state, key=k_loop, iteration=zero, memory=memory)
 
     def epoch_one(carry: Carry):
         carry, metrics = jax.lax.scan(iteration, carry, None, length=cfg.iterations_per_epoch)
