@@ -20,20 +20,20 @@ def train(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     hostdevices.configure(hostdevices.devices_from_argv(argv))  # before JAX is imported
     hostdevices.configure_cache()
-    from sourceseek_jax.launch import main
+    from sourceseek_jax.launch import main  # after the host devices are set: it starts JAX
 
     return main(argv, prog=spelled("sourceseek-train"))
 
 
 def evaluate(argv: list[str] | None = None) -> int:
     """``sourceseek-evaluate``: held-out evaluation of a run against the baselines."""
-    from sourceseek_jax.evaluate import main
+    from sourceseek_jax.evaluate import main  # one command's modules, not all three's
 
     return main(sys.argv[1:] if argv is None else list(argv), prog=spelled("sourceseek-evaluate"))
 
 
 def render(argv: list[str] | None = None) -> int:
     """``sourceseek-render``: videos of a run's greedy episodes, and a viewer file."""
-    from sourceseek_jax.render import main
+    from sourceseek_jax.render import main  # one command's modules, not all three's
 
     return main(sys.argv[1:] if argv is None else list(argv), prog=spelled("sourceseek-render"))

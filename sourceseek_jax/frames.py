@@ -119,7 +119,7 @@ class MapView:
     def __init__(
         self, config, forest, arena_size_m: float, title: str, steps: int, width: int = WIDTH, height: int = WIDTH
     ):
-        import matplotlib
+        import matplotlib  # about a second to import: only where a map is drawn
 
         matplotlib.use("Agg")
         from matplotlib.backends.backend_agg import FigureCanvasAgg

@@ -130,7 +130,7 @@ class SourceSeekGymEnv(gymnasium.Env):
             return None
         if self._state is None:
             raise RuntimeError(f"{ENV_ID}: call reset() before render()")
-        from sourceseek_jax import frames
+        from sourceseek_jax import frames  # MuJoCo's renderer and matplotlib: only with render_mode
 
         if self._view is None:
             world = jax.tree.map(lambda x: x[0], self._state)

@@ -75,7 +75,7 @@ CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": True, "xla_backend_optimi
 
 def compiler_options() -> dict:
     """``CPU_COMPILER_OPTIONS`` on the CPU backend, less any option ``XLA_FLAGS`` sets (the user's choice wins)."""
-    import jax
+    import jax  # this module runs before JAX is imported (``configure``)
 
     if jax.default_backend() != "cpu":
         return {}
@@ -112,7 +112,7 @@ def configure_cache() -> str | None:
     os.environ[CACHE_ENV] = path  # read by JAX at import, and inherited by the processes a launch starts
     os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(CACHE_MAX_BYTES))
     if "jax" in sys.modules:  # imported already: JAX read its environment then
-        import jax
+        import jax  # already loaded: no cost
 
         jax.config.update("jax_compilation_cache_dir", path)
         jax.config.update("jax_compilation_cache_max_size", int(os.environ["JAX_COMPILATION_CACHE_MAX_SIZE"]))

@@ -44,7 +44,7 @@ class _Interrupt:
 
 def check_scene(config: Config) -> None:
     """A ``UsageError`` naming the scene file and its problem, when the scene cannot be used."""
-    from sourceseek_jax import physics
+    from sourceseek_jax import physics  # MuJoCo and JAX: after the flags are parsed (this module's rule)
 
     try:
         physics.check_scene(config.env.scene_path, config.env.physics_dt_s)
@@ -54,7 +54,7 @@ def check_scene(config: Config) -> None:
 
 def check_network(config: Config) -> None:
     """A ``UsageError`` when the chosen Q-network cannot be built for the config (its own checks)."""
-    from sourceseek_jax.agents.dqn.networks import make_network
+    from sourceseek_jax.agents.dqn.networks import make_network  # Flax and JAX, as above
 
     try:
         make_network(config)
@@ -68,7 +68,7 @@ def device_mesh(config: Config, devices: int | None):
     With several processes the mesh spans every device of every process, and
     ``devices`` is the count each process has (set by ``hostdevices`` on CPU).
     """
-    import jax
+    import jax  # JAX starts here, once the input is parsed
 
     from sourceseek_jax import sharding
 

@@ -1,22 +1,27 @@
-"""Training figures: return and loss against iterations (seed figs. 2, 3), success rate."""
+"""Training figures: return and loss against iterations (seed figs. 2, 3), success rate.
+
+The commands import this module only where they draw (matplotlib takes about
+a second to import), and it draws off screen (the Agg backend).
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
+import matplotlib
 
-from sourceseek_jax.files import write_atomic
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402  (after the backend is chosen)
+import numpy as np  # noqa: E402
+
+from sourceseek_jax.files import write_atomic  # noqa: E402
+from sourceseek_jax.sensing import signal_strength  # noqa: E402
 
 
 def plot_training(rows: list[dict], run_dir: Path) -> list[Path]:
     """Writes return.png, loss.png and success.png into ``run_dir``."""
     if not rows:
         return []
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     x = np.array([r["iterations"] for r in rows])
     out = []
@@ -44,7 +49,6 @@ def plot_training(rows: list[dict], run_dir: Path) -> list[Path]:
 
 def plot_validation(rows: list[dict], path: Path) -> Path:
     """The greedy agent's validation success and collision rates against wall time and env steps."""
-    import matplotlib.pyplot as plt
 
     def per_seed(field):
         return np.array([np.atleast_1d(np.asarray(r[field], np.float64)) for r in rows])
@@ -67,7 +71,6 @@ def plot_validation(rows: list[dict], path: Path) -> Path:
 
 
 def _save(fig, path: Path) -> Path:
-    import matplotlib.pyplot as plt
 
     try:
         return write_atomic(path, fig.savefig)
@@ -77,12 +80,6 @@ def _save(fig, path: Path) -> Path:
 
 def plot_trajectories(env_config, worlds, paths: dict, path: Path) -> Path:
     """Top-down view of a few worlds: trunks, source, heat contours, every policy's path."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from sourceseek_jax.sensing import signal_strength
 
     n = worlds.obs.shape[0]
     fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 4.4), dpi=110, squeeze=False)
@@ -115,10 +112,6 @@ def plot_trajectories(env_config, worlds, paths: dict, path: Path) -> Path:
 
 def plot_sweep(sweep: dict, path: Path) -> Path:
     """Success and collision rates against the swept world setting, one line per policy."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     values = sweep["values"]
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), dpi=110)
@@ -138,10 +131,6 @@ def plot_sweep(sweep: dict, path: Path) -> Path:
 
 def plot_found_by(curves: dict, cap_s: float, path: Path) -> Path:
     """The share of worlds found by each time, one line per policy: ``curves[name] = (seconds, share)``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=110)
     for name, (seconds, share) in curves.items():

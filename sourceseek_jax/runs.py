@@ -140,7 +140,7 @@ class Run:
 
     def params(self, seed_index: int = 0):
         """The online network's parameters (of seed ``seed_index`` in a ``--num-seeds`` run)."""
-        import jax
+        import jax  # runs.py stays JAX-free for the commands' input checks
 
         params = self.carry.train.params
         if self.config.train.num_seeds == 1:

@@ -29,7 +29,7 @@ class WorldsAdapter:
     """
 
     def __init__(self, num_envs: int, reward_scale: float = 1.0, preset: str = "default", **config_overrides):
-        from sourceseek_jax.gym_env import SourceSeekVectorEnv
+        from sourceseek_jax.gym_env import SourceSeekVectorEnv  # gymnasium, an extra: only when built
 
         self.worlds = SourceSeekVectorEnv(num_envs=num_envs, preset=preset, **config_overrides)
         self.reward_scale = np.float32(reward_scale)

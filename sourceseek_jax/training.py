@@ -13,6 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import NamedSharding
 from jax.sharding import PartitionSpec as P
+from tqdm import tqdm
 
 from sourceseek_jax import distributed, hostdevices, observation
 from sourceseek_jax import replay as replay_lib
@@ -130,7 +131,7 @@ class TensorBoard:
     """
 
     def __init__(self, run_dir: Path, purge_step: int | None):
-        from tensorboardX import SummaryWriter
+        from tensorboardX import SummaryWriter  # the TensorBoard extra: only where a run logs events
 
         self.writer = SummaryWriter(str(run_dir / "tensorboard"), purge_step=purge_step, flush_secs=10)
 
@@ -169,7 +170,7 @@ def run_training(
     process 0 prints progress and writes metrics and plots, and a Ctrl-C on
     any process stops all of them after the same epoch.
     """
-    from sourceseek_jax.plots import plot_training
+    from sourceseek_jax.plots import plot_training  # matplotlib (about a second): only where a run draws
 
     began = time.perf_counter()
     primary = distributed.is_primary()
@@ -264,8 +265,6 @@ def _loop(
     mean) also saves the carry as the best.  A non-finite epoch is neither
     logged nor saved.
     """
-    from tqdm import tqdm
-
     cfg = trainer.config.train
     checkpointer, best = checkpointers
     best_val = max((float(np.mean(r["val_success_rate"])) for r in read_metrics(log_path) if "val_success_rate" in r),
