@@ -16,7 +16,7 @@ import os
 import sys
 import typing
 
-from sourceseek_jax.config import PRESET_SUMMARIES, PRESETS, Config, EnvConfig, TrainConfig
+from sourceseek_jax.config import ENV_PARTS, PRESET_SUMMARIES, PRESETS, TRAIN_PARTS, Config, EnvConfig, TrainConfig
 from sourceseek_jax.errors import UsageError
 
 
@@ -107,7 +107,8 @@ def _field_type(cls, field: dataclasses.Field):
     return hint, hint.__name__.upper()
 
 
-CONFIG_SECTIONS = (("env", EnvConfig, "world (EnvConfig)"), ("train", TrainConfig, "learner (TrainConfig)"))
+#: The config's sections, each with its parts: one group of flags per part in ``--help``.
+CONFIG_SECTIONS = (("env", EnvConfig, ENV_PARTS), ("train", TrainConfig, TRAIN_PARTS))
 
 
 def presets_help() -> str:
@@ -157,8 +158,10 @@ def build_parser(defaults: Config, prog: str = COMMAND) -> Parser:
     )
     multi.add_argument("--num-processes", default=None, metavar="P", help="processes in the run (or JAX_NUM_PROCESSES)")
     multi.add_argument("--process-id", default=None, metavar="I", help="this process, 0 to P-1 (or JAX_PROCESS_ID)")
-    for section, cls, title in CONFIG_SECTIONS:
-        add_config_flags(parser.add_argument_group(title), cls, getattr(defaults, section), section)
+    for section, cls, parts in CONFIG_SECTIONS:
+        for part in parts:
+            title = f"{part.PART} ({cls.__name__})"
+            add_config_flags(parser.add_argument_group(title), part, getattr(defaults, section), section)
     return parser
 
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
+from typing import ClassVar
 
 from sourceseek_jax.checks import (
     a_range,
@@ -81,15 +82,10 @@ def as_range(value) -> tuple:
 
 
 @dataclasses.dataclass(frozen=True)
-class EnvConfig:
-    """One drone world: physics, forest, source, sensor, reward and observation.
+class WorldPart:
+    """The world: the drone and its control, the arena, the person, the episode."""
 
-    Distances are metres, times seconds, speeds m/s. The arena is the square
-    ``[-a/2, a/2]^2`` from the ground up to ``ceiling_m``, where the side ``a``
-    is each world's draw from ``arena_size_m``.  The fields in ``RANGE_FIELDS``
-    are ranges ``(min, max)`` that each world draws from at reset
-    (``sourceseek_jax.conditions``); a single value pins one.
-    """
+    PART: ClassVar[str] = "world"  # its flags' group in --help
 
     num_envs: int = param(512, "worlds stepped in parallel", at_least(1, integer=True))
     scene_path: str = param(str(DEFAULT_SCENE), "quadrotor MJCF (one free joint, four site thrust motors)")
@@ -115,34 +111,6 @@ class EnvConfig:
         a_range(0, 10_000, left="("),
     )
     ceiling_m: float = param(8.0, "top of the arena, m; flying above it is leaving the arena")
-    num_trees: int = param(
-        40,
-        "tree trunks per world",
-        (
-            at_least(0, integer=True),
-            relative(
-                lambda v, c: v <= c.forest_capacity,
-                lambda c: (
-                    f"<= {c.forest_capacity} for arena_size_m={c.largest_arena_m:g}, "
-                    f"tree_radius_max_m={c.tree_radius_max_m}, tree_gap_m={c.tree_gap_m}, keep_out_m={c.keep_out_m}"
-                ),
-            ),
-        ),
-    )
-    tree_radius_min_m: float = param(0.15, "smallest trunk radius, m", above(0))
-    tree_radius_max_m: float = param(
-        0.4,
-        "largest trunk radius, m",
-        no_less_than("tree_radius_min_m"),
-    )
-    tree_height_min_m: float = param(10.0, "lowest trunk height, m", above(0))
-    tree_height_max_m: float = param(
-        20.0,
-        "tallest trunk height, m",
-        no_less_than("tree_height_min_m"),
-    )
-    tree_gap_m: float = param(1.5, "least free space between two trunk surfaces, m", at_least(0))
-    keep_out_m: float = param(3.0, "trunk-free radius around the start and the source, m", at_least(0))
     drone_radius_m: float = param(0.25, "collision radius of the drone, m", above(0))
     min_source_distance_m: float = param(
         10.0,
@@ -165,29 +133,6 @@ class EnvConfig:
         "random-walk speed of the source, m/s, drawn per world from MIN,MAX; 0 stands still",
         a_range(0, 5),
     )
-    signal_gain: float = param(0.1, "a2 of the signal S = 1 / (a2 d + c) (seed eq. 4-5)", above(0))
-    signal_offset: float = param(0.1, "c of the signal S = 1 / (a2 d + c)", above(0))
-    signal_noise_std: tuple[float, float] = param(
-        (0.0, 0.0),
-        "std of multiplicative Gaussian signal noise, drawn per world from MIN,MAX (fresh noise every step); 0 is off",
-        a_range(0, 1),
-    )
-    los_attenuation: tuple[float, float] = param(
-        (1.0, 1.0),
-        "signal factor per trunk on the line of sight, drawn per world from MIN,MAX; 1 is off",
-        a_range(0, 1, left="("),
-    )
-    reward_distance_factor: float = param(0.001, "a1 of the step reward -a1 d (seed eq. 3, 5)", at_least(0))
-    goal_reward: float = param(1000.0, "reward for reaching the source (terminal)")
-    collision_reward: float = param(-100.0, "reward for a collision (terminal); wins over the goal")
-    goal_radius_m: float = param(
-        2.0,
-        "the source is reached below this distance, m",
-        relative(
-            lambda v, c: 0 < v < c.smallest_arena_m / 2,
-            lambda c: f"in (0, arena_size_m/2={c.smallest_arena_m / 2:g}) (the smallest arena)",
-        ),
-    )
     horizon_factor: float = param(3.0, "k of the episode length N = ceil(k d0 / (speed * control_period))", above(0))
     search_time_s: float = param(
         0.0,
@@ -196,48 +141,7 @@ class EnvConfig:
         at_least(0),
     )
     max_episode_steps: int = param(500, "cap on the episode length N", at_least(1))
-    observe_position: bool = param(False, "observe the drone's horizontal position in the search area (GPS)")
-    belief_particles: int = param(
-        0,
-        "particles of the onboard filter over the source position whose summary is observed "
-        "(`belief_offset`, `belief_spread`); 0 is off",
-        rule(lambda v: 0 <= v <= 4096, "an integer in [0, 4096]"),
-    )
-    belief_steering: bool = param(
-        False,
-        "the network also reads, with the filter's estimate, how much a reading ahead on each horizontal "
-        "heading would tell (belief.probe_gains) and the free horizontal action that weighs that against "
-        "closing the gap (the belief searcher's action, one-hot); needs belief_particles > 0",
-        relative(lambda v, c: not v or c.belief_particles > 0, lambda c: "false without belief_particles"),
-    )
-    belief_map: bool = param(
-        False,
-        "the network also reads the onboard filter's posterior itself: its weight in each cell of a log-polar "
-        "grid centred on the drone and aligned with the world (belief.polar_map); needs belief_particles > 0",
-        relative(lambda v, c: not v or c.belief_particles > 0, lambda c: "false without belief_particles"),
-    )
-    history_length: int = param(
-        4, "H: previous signals and actions in the observation (0: the reading now only)", at_least(0)
-    )
-    depth_azimuths: int = param(16, "A: azimuths of the depth ring", at_least(1))
-    depth_elevations: int = param(1, "E: elevations of the depth ring", at_least(1))
-    depth_elevation_span_deg: float = param(
-        60.0, "span of the elevations when E > 1, degrees", within(0, 180, right=")")
-    )
-    depth_max_range_m: float = param(10.0, "range of the depth rays, m", above(0))
-    depth_mode: str = param(
-        "minpool",
-        "minpool: least depth over each azimuth sector (a min-pooled depth panorama); "
-        "sector: nearest surface of any trunk the sector overlaps; ray: thin rays",
-        one_of(*DEPTH_MODES),
-    )
 
-    def __post_init__(self):
-        for name in RANGE_FIELDS:
-            object.__setattr__(self, name, as_range(getattr(self, name)))
-        validate(self)
-
-    # Derived quantities -------------------------------------------------
     @property
     def substeps(self) -> int:
         """Physics steps per control step."""
@@ -276,6 +180,42 @@ class EnvConfig:
         """Distance kept between the smallest arena's walls and a start or source position (``spawn_margin``)."""
         return spawn_margin(self.smallest_arena_m)
 
+
+@dataclasses.dataclass(frozen=True)
+class ForestPart:
+    """The forest: how many trunks, their sizes and the room between them."""
+
+    PART: ClassVar[str] = "forest"  # its flags' group in --help
+
+    num_trees: int = param(
+        40,
+        "tree trunks per world",
+        (
+            at_least(0, integer=True),
+            relative(
+                lambda v, c: v <= c.forest_capacity,
+                lambda c: (
+                    f"<= {c.forest_capacity} for arena_size_m={c.largest_arena_m:g}, "
+                    f"tree_radius_max_m={c.tree_radius_max_m}, tree_gap_m={c.tree_gap_m}, keep_out_m={c.keep_out_m}"
+                ),
+            ),
+        ),
+    )
+    tree_radius_min_m: float = param(0.15, "smallest trunk radius, m", above(0))
+    tree_radius_max_m: float = param(
+        0.4,
+        "largest trunk radius, m",
+        no_less_than("tree_radius_min_m"),
+    )
+    tree_height_min_m: float = param(10.0, "lowest trunk height, m", above(0))
+    tree_height_max_m: float = param(
+        20.0,
+        "tallest trunk height, m",
+        no_less_than("tree_height_min_m"),
+    )
+    tree_gap_m: float = param(1.5, "least free space between two trunk surfaces, m", at_least(0))
+    keep_out_m: float = param(3.0, "trunk-free radius around the start and the source, m", at_least(0))
+
     def _max_cells_per_side(self) -> int:
         return max(1, int(math.floor(self.largest_arena_m / (2 * self.tree_radius_max_m + self.tree_gap_m))))
 
@@ -305,6 +245,114 @@ class EnvConfig:
         return self._free_cells(self._max_cells_per_side())
 
 
+@dataclasses.dataclass(frozen=True)
+class SensorPart:
+    """The sensors: the heat reading (seed eq. 4-5) and the depth ring."""
+
+    PART: ClassVar[str] = "sensor"  # its flags' group in --help
+
+    signal_gain: float = param(0.1, "a2 of the signal S = 1 / (a2 d + c) (seed eq. 4-5)", above(0))
+    signal_offset: float = param(0.1, "c of the signal S = 1 / (a2 d + c)", above(0))
+    signal_noise_std: tuple[float, float] = param(
+        (0.0, 0.0),
+        "std of multiplicative Gaussian signal noise, drawn per world from MIN,MAX (fresh noise every step); 0 is off",
+        a_range(0, 1),
+    )
+    los_attenuation: tuple[float, float] = param(
+        (1.0, 1.0),
+        "signal factor per trunk on the line of sight, drawn per world from MIN,MAX; 1 is off",
+        a_range(0, 1, left="("),
+    )
+    depth_azimuths: int = param(16, "A: azimuths of the depth ring", at_least(1))
+    depth_elevations: int = param(1, "E: elevations of the depth ring", at_least(1))
+    depth_elevation_span_deg: float = param(
+        60.0, "span of the elevations when E > 1, degrees", within(0, 180, right=")")
+    )
+    depth_max_range_m: float = param(10.0, "range of the depth rays, m", above(0))
+    depth_mode: str = param(
+        "minpool",
+        "minpool: least depth over each azimuth sector (a min-pooled depth panorama); "
+        "sector: nearest surface of any trunk the sector overlaps; ray: thin rays",
+        one_of(*DEPTH_MODES),
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class ObservationPart:
+    """What the drone reads besides its sensors: its position, the onboard filter, the history."""
+
+    PART: ClassVar[str] = "observation"  # its flags' group in --help
+
+    observe_position: bool = param(False, "observe the drone's horizontal position in the search area (GPS)")
+    belief_particles: int = param(
+        0,
+        "particles of the onboard filter over the source position whose summary is observed "
+        "(`belief_offset`, `belief_spread`); 0 is off",
+        rule(lambda v: 0 <= v <= 4096, "an integer in [0, 4096]"),
+    )
+    belief_steering: bool = param(
+        False,
+        "the network also reads, with the filter's estimate, how much a reading ahead on each horizontal "
+        "heading would tell (belief.probe_gains) and the free horizontal action that weighs that against "
+        "closing the gap (the belief searcher's action, one-hot); needs belief_particles > 0",
+        relative(lambda v, c: not v or c.belief_particles > 0, lambda c: "false without belief_particles"),
+    )
+    belief_map: bool = param(
+        False,
+        "the network also reads the onboard filter's posterior itself: its weight in each cell of a log-polar "
+        "grid centred on the drone and aligned with the world (belief.polar_map); needs belief_particles > 0",
+        relative(lambda v, c: not v or c.belief_particles > 0, lambda c: "false without belief_particles"),
+    )
+    history_length: int = param(
+        4, "H: previous signals and actions in the observation (0: the reading now only)", at_least(0)
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardPart:
+    """The task's reward (seed eq. 3, 5) and when the source is reached."""
+
+    PART: ClassVar[str] = "reward"  # its flags' group in --help
+
+    reward_distance_factor: float = param(0.001, "a1 of the step reward -a1 d (seed eq. 3, 5)", at_least(0))
+    goal_reward: float = param(1000.0, "reward for reaching the source (terminal)")
+    collision_reward: float = param(-100.0, "reward for a collision (terminal); wins over the goal")
+    goal_radius_m: float = param(
+        2.0,
+        "the source is reached below this distance, m",
+        relative(
+            lambda v, c: 0 < v < c.smallest_arena_m / 2,
+            lambda c: f"in (0, arena_size_m/2={c.smallest_arena_m / 2:g}) (the smallest arena)",
+        ),
+    )
+
+
+#: The parts of ``EnvConfig``, in the order of its fields (and of ``--help``).
+ENV_PARTS = (WorldPart, ForestPart, SensorPart, ObservationPart, RewardPart)
+
+
+# The parts listed last first: a dataclass takes its bases' fields in the reverse order.
+@dataclasses.dataclass(frozen=True)
+class EnvConfig(RewardPart, ObservationPart, SensorPart, ForestPart, WorldPart):
+    """One drone world: physics, forest, source, sensor, reward and observation.
+
+    Distances are metres, times seconds, speeds m/s. The arena is the square
+    ``[-a/2, a/2]^2`` from the ground up to ``ceiling_m``, where the side ``a``
+    is each world's draw from ``arena_size_m``.  The fields in ``RANGE_FIELDS``
+    are ranges ``(min, max)`` that each world draws from at reset
+    (``sourceseek_jax.conditions``); a single value pins one.
+
+    Its fields come in parts (``ENV_PARTS``: world, forest, sensor, observation, reward), each a
+    frozen dataclass of its own fields and derived quantities; flags and ``config.json`` keep the flat
+    field names.
+    """
+
+    def __post_init__(self):
+        for name in RANGE_FIELDS:
+            object.__setattr__(self, name, as_range(getattr(self, name)))
+        validate(self)
+
+
 #: The Q-networks, by the name ``TrainConfig.network`` takes: each a ``"module:function"`` that
 #: ``agents.dqn.networks.make_network`` imports and calls with the whole ``Config``, getting a
 #: network with ``init(key, obs) -> params`` and ``apply(params, obs) -> (..., 7)`` Q-values (a Flax
@@ -318,38 +366,17 @@ NETWORKS: dict[str, str] = {
 
 
 @dataclasses.dataclass(frozen=True)
-class TrainConfig:
-    """The DQN learner and its loop.
+class SchedulePart:
+    """The schedule: seeds, epochs, iterations, exploration, learning rate, target updates, checkpoints."""
 
-    Words used throughout: an *iteration* steps every world once (``num_envs``
-    env steps) and then makes ``updates_per_iteration`` gradient updates; an
-    *epoch* is ``iterations_per_epoch`` iterations, one chunk of the scanned
-    loop (one log line, a checkpoint opportunity).  The seed's "steps" in its
-    epsilon schedule are iterations; its "epochs" of the learning-rate decay are
-    epochs.
-    """
+    PART: ClassVar[str] = "schedule"  # its flags' group in --help
 
     seed: int = param(0, "PRNG seed of the run")
     num_seeds: int = param(1, "independent seeds trained at once with vmap", at_least(1, integer=True))
     epochs: int = param(200, "epochs to train", at_least(1, integer=True))
     iterations_per_epoch: int = param(100, "iterations per epoch (one scan chunk)", at_least(1))
-    replay_capacity: int = param(524288, "transitions the replay holds")
-    batch_size: int = param(512, "transitions per gradient update", at_least(1))
     updates_per_iteration: int = param(1, "gradient updates per iteration; 0 only collects", at_least(0))
     learning_starts: int = param(20, "iterations of collection before the first update", at_least(0))
-    gamma: float = param(0.99, "discount", within(0, 1))
-    n_step: int = param(3, "return length n of the TD target", within(1, 32))
-    double_dqn: bool = param(True, "pick the bootstrap action with the online network")
-    loss: str = param("huber", "TD loss: huber or mse", one_of("huber", "mse"))
-    huber_delta: float = param(1.0, "Huber loss threshold", above(0))
-    learning_rate: float = param(5e-4, "Adam learning rate", above(0))
-    lr_decay: float = param(0.1, "learning-rate factor applied every lr_decay_epochs", within(0, 1, left="("))
-    lr_decay_epochs: int = param(1000, "epochs between learning-rate decays", at_least(1))
-    max_grad_norm: float = param(10.0, "global gradient-norm clip; 0 is off", at_least(0))
-    target_update_period: int = param(10, "updates between target-network updates", at_least(1))
-    target_tau: float = param(
-        0.05, "target <- tau * online + (1 - tau) * target; 1 is a hard copy", within(0, 1, left="(")
-    )
     eps_max: float = param(
         1.0,
         "epsilon at the start (seed eq. 6-7)",
@@ -357,6 +384,48 @@ class TrainConfig:
     )
     eps_min: float = param(0.02, "least epsilon", within(0, 1))
     eps_stop_decay: float = param(2000.0, "eps = max(eps_min, eps_max - (iteration + 1) / eps_stop_decay)", above(0))
+    learning_rate: float = param(5e-4, "Adam learning rate", above(0))
+    lr_decay: float = param(0.1, "learning-rate factor applied every lr_decay_epochs", within(0, 1, left="("))
+    lr_decay_epochs: int = param(1000, "epochs between learning-rate decays", at_least(1))
+    target_update_period: int = param(10, "updates between target-network updates", at_least(1))
+    target_tau: float = param(
+        0.05, "target <- tau * online + (1 - tau) * target; 1 is a hard copy", within(0, 1, left="(")
+    )
+    checkpoint_every_epochs: int = param(10, "epochs between checkpoints (and one at the end)", at_least(1))
+    keep_checkpoints: int = param(3, "checkpoints kept", at_least(1))
+
+
+@dataclasses.dataclass(frozen=True)
+class ReplayPart:
+    """The replay: its size and what an update draws from it."""
+
+    PART: ClassVar[str] = "replay"  # its flags' group in --help
+
+    replay_capacity: int = param(524288, "transitions the replay holds")
+    batch_size: int = param(512, "transitions per gradient update", at_least(1))
+    sequence_length: int = param(
+        16,
+        "gru: steps of each replayed sequence that are learned from; an update learns from batch_size / "
+        "sequence_length sequences (at least one)",
+        at_least(1),
+    )
+    burn_in: int = param(
+        8, "gru: steps before each replayed sequence that only bring its stored memory up to date (R2D2)", at_least(0)
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class LearnerPart:
+    """The TD target and its loss, and the guide's part in acting."""
+
+    PART: ClassVar[str] = "learner"  # its flags' group in --help
+
+    gamma: float = param(0.99, "discount", within(0, 1))
+    n_step: int = param(3, "return length n of the TD target", within(1, 32))
+    double_dqn: bool = param(True, "pick the bootstrap action with the online network")
+    loss: str = param("huber", "TD loss: huber or mse", one_of("huber", "mse"))
+    huber_delta: float = param(1.0, "Huber loss threshold", above(0))
+    max_grad_norm: float = param(10.0, "global gradient-norm clip; 0 is off", at_least(0))
     explore_guide: float = param(
         0.0,
         "share of the exploratory actions that fly toward the onboard filter's estimate "
@@ -371,6 +440,14 @@ class TrainConfig:
         "needs belief_particles > 0",
         at_least(0),
     )
+
+
+@dataclasses.dataclass(frozen=True)
+class ShapingPart:
+    """Reward and shaping for learning only: the scale and the potential-based terms."""
+
+    PART: ClassVar[str] = "reward shaping (learning only)"  # its flags' group in --help
+
     reward_scale: float = param(0.01, "learning reward = reward_scale * task reward + shaping", above(0))
     distance_shaping: float = param(
         0.1,
@@ -395,6 +472,14 @@ class TrainConfig:
         at_least(0),
     )
     clearance_margin_m: float = param(1.0, "clearance below which the clearance shaping and penalty act, m", above(0))
+
+
+@dataclasses.dataclass(frozen=True)
+class NetworkPart:
+    """The Q-network: which one (config.NETWORKS) and its sizes."""
+
+    PART: ClassVar[str] = "network"  # its flags' group in --help
+
     network: str = param(
         "mlp", "the Q-network by name, one of config.NETWORKS (mlp: the fields below)", registered(NETWORKS)
     )
@@ -405,17 +490,16 @@ class TrainConfig:
         (512, 64), "dense widths after the concatenation", positive_ints("one or more positive widths")
     )
     memory_size: int = param(64, "gru: size of the GRU's memory (after the first dense layer)", at_least(1))
-    sequence_length: int = param(
-        16,
-        "gru: steps of each replayed sequence that are learned from; an update learns from batch_size / "
-        "sequence_length sequences (at least one)",
-        at_least(1),
-    )
-    burn_in: int = param(
-        8, "gru: steps before each replayed sequence that only bring its stored memory up to date (R2D2)", at_least(0)
-    )
     dueling: bool = param(False, "dueling Q head")
     layer_norm: bool = param(True, "layer norm after each dense layer")
+
+
+@dataclasses.dataclass(frozen=True)
+class EvaluationPart:
+    """Validation during training: how often, on how many worlds, and when to stop."""
+
+    PART: ClassVar[str] = "evaluation"  # its flags' group in --help
+
     eval_every_epochs: int = param(
         20,
         "epochs between greedy evaluations on fixed validation worlds (val_* in metrics.jsonl, val_success.png); "
@@ -429,8 +513,27 @@ class TrainConfig:
         "reaches this; 0 trains all epochs; needs eval_every_epochs > 0",
         within(0, 1),
     )
-    checkpoint_every_epochs: int = param(10, "epochs between checkpoints (and one at the end)", at_least(1))
-    keep_checkpoints: int = param(3, "checkpoints kept", at_least(1))
+
+
+#: The parts of ``TrainConfig``, in the order of its fields (and of ``--help``).
+TRAIN_PARTS = (SchedulePart, ReplayPart, LearnerPart, ShapingPart, NetworkPart, EvaluationPart)
+
+
+# The parts listed last first: a dataclass takes its bases' fields in the reverse order.
+@dataclasses.dataclass(frozen=True)
+class TrainConfig(EvaluationPart, NetworkPart, ShapingPart, LearnerPart, ReplayPart, SchedulePart):
+    """The DQN learner and its loop.
+
+    Words used throughout: an *iteration* steps every world once (``num_envs``
+    env steps) and then makes ``updates_per_iteration`` gradient updates; an
+    *epoch* is ``iterations_per_epoch`` iterations, one chunk of the scanned
+    loop (one log line, a checkpoint opportunity).  The seed's "steps" in its
+    epsilon schedule are iterations; its "epochs" of the learning-rate decay are
+    epochs.
+
+    Its fields come in parts (``TRAIN_PARTS``: schedule, replay, learner, shaping, network,
+    evaluation), as ``EnvConfig``'s do.
+    """
 
     def __post_init__(self):
         validate(self)

@@ -30,9 +30,10 @@ def config_to_dict(config: Config) -> dict:
 def config_from_dict(data: dict) -> Config:
     def build(cls, values):
         hints = typing.get_type_hints(cls)
+        fields = {f.name for f in dataclasses.fields(cls)}
         kwargs = {}
         for name, value in values.items():
-            if name not in hints:
+            if name not in fields:
                 raise ValueError(f"unknown config field {name!r}")
             kwargs[name] = (
                 tuple(value) if typing.get_origin(hints[name]) is tuple and isinstance(value, list) else value

@@ -82,3 +82,25 @@ def test_a_target_success_without_validation_is_refused_naming_the_field():
     with pytest.raises(ValueError, match="^target_success must be in"):
         TrainConfig(target_success=1.5)
     assert Config(train=TrainConfig(target_success=0.9, eval_every_epochs=5)).train.target_success == 0.9
+
+
+def test_the_configs_come_in_parts_and_keep_their_flat_field_names(tmp_path):
+    import dataclasses
+    import json
+
+    from sourceseek_jax import runs
+    from sourceseek_jax.config import ENV_PARTS, TRAIN_PARTS, Config, TrainConfig
+
+    for cls, parts in ((EnvConfig, ENV_PARTS), (TrainConfig, TRAIN_PARTS)):
+        assert all(issubclass(cls, part) for part in parts)
+        in_parts = [f.name for part in parts for f in dataclasses.fields(part)]
+        assert in_parts == [f.name for f in dataclasses.fields(cls)]  # every field in one part, in their order
+    assert [p.PART for p in ENV_PARTS] == ["world", "forest", "sensor", "observation", "reward"]
+    # config.json holds each section's fields by their flat names, and a file in another order loads.
+    data = runs.config_to_dict(default_config())
+    assert "num_trees" in data["env"] and "memory_size" in data["train"] and "PART" not in data["env"]
+    shuffled = {section: dict(reversed(list(values.items()))) for section, values in data.items()}
+    assert runs.config_from_dict(json.loads(json.dumps(shuffled))) == default_config()
+    with pytest.raises(ValueError, match="unknown config field 'PART'"):
+        runs.config_from_dict({"env": {"PART": "world"}, "train": {}})
+    assert Config().env.forest_capacity > 0  # a part's derived quantity, read through the whole config
