@@ -238,16 +238,21 @@ def make_network(config: Config) -> Network:
     return make(config)
 
 
+def _layers(config: Config) -> dict:
+    """The layer fields the networks share: the task's observation layout, conv, dense, dueling, layer norm."""
+    t = config.train
+    return {
+        "env_config": config.env,
+        "conv_features": t.conv_features,
+        "hidden": t.hidden,
+        "dueling": t.dueling,
+        "layer_norm": t.layer_norm,
+    }
+
+
 def make_mlp(config: Config) -> QNetwork:
     """The ``mlp`` network: ``QNetwork`` with the config's conv, dense, dueling and layer-norm fields."""
-    t = config.train
-    return QNetwork(
-        env_config=config.env,
-        conv_features=t.conv_features,
-        hidden=t.hidden,
-        dueling=t.dueling,
-        layer_norm=t.layer_norm,
-    )
+    return QNetwork(**_layers(config))
 
 
 def make_gru(config: Config) -> RecurrentQNetwork:
@@ -264,14 +269,7 @@ def make_gru(config: Config) -> RecurrentQNetwork:
             f"replay_capacity must be >= (burn_in + sequence_length + n_step) * num_envs = {need} for the gru "
             f"network, got {t.replay_capacity!r}"
         )
-    return RecurrentQNetwork(
-        env_config=config.env,
-        conv_features=t.conv_features,
-        hidden=t.hidden,
-        memory_size=t.memory_size,
-        dueling=t.dueling,
-        layer_norm=t.layer_norm,
-    )
+    return RecurrentQNetwork(**_layers(config), memory_size=t.memory_size)
 
 
 def preferences(q: jax.Array, guide_actions: jax.Array | None, bonus: float) -> jax.Array:
