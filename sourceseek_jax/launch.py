@@ -71,6 +71,8 @@ def device_mesh(config: Config, devices: int | None):
     import jax  # JAX starts here, once the input is parsed
 
     from sourceseek_jax import sharding
+    from sourceseek_jax.agents.dqn.networks import make_network
+    from sourceseek_jax.agents.dqn.train import draws_per_update  # the worlds' JAX modules, as above
 
     try:
         several = jax.process_count() > 1
@@ -79,10 +81,11 @@ def device_mesh(config: Config, devices: int | None):
                 f"--devices: with several processes, the devices of each process; "
                 f"this one has {jax.local_device_count()}, got {devices}"
             )
+        draws = draws_per_update(config, make_network(config))  # transitions, or a recurrent network's sequences
         if devices is None or several:
-            return sharding.auto_mesh(config.env.num_envs, config.train.batch_size)
+            return sharding.auto_mesh(config.env.num_envs, *draws)
         mesh = sharding.make_mesh(devices)
-        sharding.check_divisible(mesh, config.env.num_envs, config.train.batch_size)
+        sharding.check_divisible(mesh, config.env.num_envs, *draws)
         return mesh
     except sharding.ShardingError as err:
         raise UsageError(str(err)) from None

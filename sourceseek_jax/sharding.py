@@ -40,8 +40,9 @@ def make_mesh(num_devices: int | None = None) -> Mesh:
     return Mesh(devices[:n], (WORLDS,))
 
 
-def auto_mesh(num_envs: int, batch_size: int) -> Mesh:
-    """The most devices, up to all of them, that the worlds and the batch split over evenly.
+def auto_mesh(num_envs: int, batch_size: int, batch_name: str = "batch_size") -> Mesh:
+    """The most devices, up to all of them, that the worlds and the batch (of ``batch_size`` draws, named
+    ``batch_name`` in the config) split over evenly.
 
     With several processes, always all of them (each process must own a share
     of the worlds); ``check_divisible`` says when they do not split.
@@ -49,22 +50,24 @@ def auto_mesh(num_envs: int, batch_size: int) -> Mesh:
     n = len(jax.devices())
     if jax.process_count() > 1:
         mesh = make_mesh(n)
-        check_divisible(mesh, num_envs, batch_size)
+        check_divisible(mesh, num_envs, batch_size, batch_name)
         return mesh
     while n > 1 and (num_envs % n or replay_lib.num_strata(batch_size, num_envs) % n):
         n -= 1
     return make_mesh(n)
 
 
-def check_divisible(mesh: Mesh, num_envs: int, batch_size: int) -> None:
-    """Raises ``ShardingError`` naming the field that does not split over the mesh."""
+def check_divisible(mesh: Mesh, num_envs: int, batch_size: int, batch_name: str = "batch_size") -> None:
+    """Raises ``ShardingError`` naming the field that does not split over the mesh (``batch_name``: what
+    ``batch_size`` draws are called in the config: ``batch_size``, or a recurrent network's sequences)."""
     n = mesh.shape[WORLDS]
     if num_envs % n:
         raise ShardingError(f"num_envs: must be a multiple of the {n} devices, got {num_envs}")
     strata = replay_lib.num_strata(batch_size, num_envs)
     if strata % n:
         raise ShardingError(
-            f"batch_size: gcd(batch_size, num_envs) = {strata} must be a multiple of the {n} devices, got {batch_size}"
+            f"batch_size: gcd({batch_name}, num_envs) = {strata} must be a multiple of the {n} devices, "
+            f"got {batch_size}"
         )
 
 

@@ -201,3 +201,16 @@ def test_a_replay_too_short_for_a_sequence_is_refused_before_a_run_directory(tmp
     line = the_error_line(capsys, "train.py")
     assert "replay_capacity must be >= (burn_in + sequence_length + n_step) * num_envs = 432" in line
     assert not (tmp_path / "short").exists()
+
+
+@pytest.mark.skipif(len(jax.devices()) < 2, reason="needs two XLA devices (tests/conftest.py sets them)")
+def test_the_worlds_split_over_devices_by_the_gru_s_sequences_not_its_transitions():
+    from sourceseek_jax.errors import UsageError
+
+    config, _ = cli.parse_args(GRU_ARGV + ["--batch-size", "4"])  # 4 / sequence_length 4: one sequence an update
+    assert launch.device_mesh(config, None).size == 1  # one sequence does not split over two devices
+    needle = r"^batch_size: gcd\(batch_size / sequence_length, num_envs\) = 1 must be a multiple of the 2 devices"
+    with pytest.raises(UsageError, match=needle):
+        launch.device_mesh(config, 2)
+    mlp, _ = cli.parse_args(TINY_ARGV + ["--batch-size", "4"])
+    assert launch.device_mesh(mlp, None).size == 2  # 4 transitions do

@@ -165,18 +165,27 @@ def make_update_step(
 METRIC_SUMS = ("episodes", "return_sum", "successes", "collisions", "nonfinite")
 
 
+def draws_per_update(config: Config, network: Network | RecurrentNetwork) -> tuple[int, str]:
+    """What one update draws from the replay, and its name in the config: ``batch_size`` transitions, or for
+    a network with memory ``batch_size / sequence_length`` sequences (at least one)."""
+    cfg = config.train
+    if has_memory(network):
+        return max(1, cfg.batch_size // cfg.sequence_length), "batch_size / sequence_length"
+    return cfg.batch_size, "batch_size"
+
+
 def replay_draw(config: Config, network: Network | RecurrentNetwork, sample: Callable | None = None) -> Callable:
     """``draw(replay, key)``: what one update learns from, drawn with ``sample`` (``sharding.sampler``'s, default
     the single-device one): ``batch_size`` n-step transitions, or for a network with memory ``batch_size /
     sequence_length`` sequences (at least one) of ``burn_in + sequence_length + n_step`` rows."""
     cfg = config.train
+    count, _ = draws_per_update(config, network)
     if has_memory(network):
         sample = sample or replay_lib.sample_sequences
-        count = max(1, cfg.batch_size // cfg.sequence_length)
         length = cfg.burn_in + cfg.sequence_length + cfg.n_step
         return lambda replay, key: sample(replay, key, count, length)
     sample = sample or replay_lib.sample
-    return lambda replay, key: sample(replay, key, cfg.batch_size, cfg.n_step, cfg.gamma)
+    return lambda replay, key: sample(replay, key, count, cfg.n_step, cfg.gamma)
 
 
 def make_iteration(
@@ -324,7 +333,7 @@ def make_train(config: Config, mesh: Mesh | None = None) -> Trainer:
     network = make_network(config)
     optimizer = make_optimizer(config.train)
     if mesh is not None:
-        sharding_lib.check_divisible(mesh, config.env.num_envs, config.train.batch_size)
+        sharding_lib.check_divisible(mesh, config.env.num_envs, *draws_per_update(config, network))
     iteration = make_iteration(config, vec, network, optimizer, sharding_lib.sampler(mesh, has_memory(network)))
     cfg = config.train
 
