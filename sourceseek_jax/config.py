@@ -117,7 +117,10 @@ class WorldPart:
         "least horizontal start-to-source distance, m",
         relative(
             lambda v, c: 0 <= v <= c.smallest_arena_m - 2 * c.spawn_margin_m,
-            lambda c: f"in [0, {c.smallest_arena_m - 2 * c.spawn_margin_m:g}] (the smallest spawn area's side)",
+            lambda c: (
+                f"in [0, {c.smallest_arena_m - 2 * c.spawn_margin_m:g}] (the smallest spawn area's side, "
+                f"of arena_size_m={c.smallest_arena_m:g})"
+            ),
         ),
     )
     source_height_m: float = param(
