@@ -17,6 +17,11 @@ Episode seams are exact:
 Sampling is uniform over the valid slots, by rejection: a few vectorised
 rounds redraw invalid picks, and any pick still invalid after them (odds about
 (invalid fraction)^rounds) carries weight 0.
+
+For a network with memory the buffer also stores, beside each observation,
+the memory its action was chosen with (``memory``), and ``sample_sequences``
+draws runs of consecutive rows of one world, with the memory stored at the
+first: R2D2's stored state.
 """
 
 from __future__ import annotations

@@ -244,9 +244,11 @@ def _say_replay(config: Config, carry, say) -> None:
     replay0 = carry.replay if config.train.num_seeds == 1 else jax.tree.map(lambda x: x[0], carry.replay)
     per_transition = replay_lib.bytes_per_transition(replay0)
     once = replay_lib.transition_bytes(observation.size(config.env))
+    memory = sum(x.nbytes for x in jax.tree.leaves(replay0.memory)) / replay0.action.size
+    stored = f"; the network's memory {memory:.1f}" if memory else ""
     say(
         f"replay: {config.train.replay_capacity} transitions, {per_transition:.1f} bytes each "
-        f"({per_transition / once:.3f} x one observation + action, reward, flags)"
+        f"({(per_transition - memory) / once:.3f} x one observation + action, reward, flags{stored})"
     )
 
 
