@@ -13,6 +13,11 @@ from sourceseek_jax import replay as replay_lib
 from sourceseek_jax.config import TrainConfig
 
 
+def _taken(q: jax.Array, index: jax.Array) -> jax.Array:
+    """``q`` (..., A) at ``index`` (...) along its last axis."""
+    return jnp.take_along_axis(q, index[..., None], axis=-1)[..., 0]
+
+
 def td_targets(
     reward: jax.Array,
     discount: jax.Array,
@@ -39,7 +44,7 @@ def td_targets(
     if next_bonus is not None:
         picking = picking + next_bonus
     best = jnp.argmax(picking, axis=-1)
-    bootstrap = jnp.take_along_axis(next_q_target, best[:, None], axis=-1)[:, 0]
+    bootstrap = _taken(next_q_target, best)
     return reward + discount * bootstrap
 
 
@@ -66,7 +71,7 @@ def make_loss(cfg: TrainConfig, network, guide_actions: Callable | None = None) 
 
     def loss(params, target_params, batch: replay_lib.Batch):
         q = network.apply(params, batch.obs)
-        q_taken = jnp.take_along_axis(q, batch.action[:, None], axis=-1)[:, 0]
+        q_taken = _taken(q, batch.action)
         next_target = network.apply(target_params, batch.next_obs)
         next_online = network.apply(params, batch.next_obs) if cfg.double_dqn else next_target
         # The guide's bonus on each bootstrap observation, to pick its action as acting does.
@@ -79,11 +84,6 @@ def make_loss(cfg: TrainConfig, network, guide_actions: Callable | None = None) 
         return _weighted_loss(cfg, q_taken - target, batch.weight), jnp.mean(q_taken)
 
     return loss
-
-
-def _taken(q: jax.Array, index: jax.Array) -> jax.Array:
-    """``q`` (..., A) at ``index`` (...) along its last axis."""
-    return jnp.take_along_axis(q, index[..., None], axis=-1)[..., 0]
 
 
 def make_sequence_loss(cfg: TrainConfig, network, guide_actions: Callable | None = None) -> Callable:
