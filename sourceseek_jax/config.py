@@ -475,6 +475,11 @@ class ShapingPart:
         at_least(0),
     )
     clearance_margin_m: float = param(1.0, "clearance below which the clearance shaping and penalty act, m", above(0))
+    time_cost: float = param(
+        0.0,
+        "learning only: cost of every step, so a search that finds the person sooner learns more; 0 is off",
+        at_least(0),
+    )
 
 
 @dataclasses.dataclass(frozen=True)

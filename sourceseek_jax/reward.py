@@ -107,6 +107,11 @@ def _clearance_penalty(cfg: TrainConfig, before, after):
     return -_clearance_short(cfg, after["clearance_m"])
 
 
+def _time_cost(cfg: TrainConfig, before, after):
+    """Minus one for every step."""
+    return -jnp.ones_like(after["reward"])
+
+
 def _collision_again(cfg: TrainConfig, before, after):
     """The task's collision term once more, so ``collision_weight`` can reweigh it."""
     return after[metric_name("collision")]
@@ -122,6 +127,7 @@ LEARNING_TERMS = {
     "clearance_shaping": _clearance_shaping,
     "altitude_shaping": _altitude_shaping,
     "clearance_penalty": _clearance_penalty,
+    "time_cost": _time_cost,
     "collision": _collision_again,
     "task": _task,
 }
@@ -139,6 +145,7 @@ def learning_scales(cfg: TrainConfig) -> dict[str, float]:
         "clearance_shaping": cfg.clearance_shaping,
         "altitude_shaping": cfg.altitude_shaping,
         "clearance_penalty": cfg.clearance_penalty,
+        "time_cost": cfg.time_cost,
         "collision": cfg.reward_scale * (cfg.collision_weight - 1.0),
         "task": cfg.reward_scale,
     }
