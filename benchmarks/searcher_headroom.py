@@ -28,7 +28,6 @@ and the oracle; the agent's target (#42) is 0.85 of the filter's steps.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import sys
@@ -41,7 +40,7 @@ from sourceseek_jax import pairing  # noqa: E402
 from sourceseek_jax.agents.baselines import oracle_policy, particle_filter_policy  # noqa: E402
 from sourceseek_jax.config import RANGE_FIELDS, EnvConfig, as_range, default_config  # noqa: E402
 from sourceseek_jax.heldout import evaluate_policies  # noqa: E402
-from sourceseek_jax.run_command import hardest_corner  # noqa: E402
+from sourceseek_jax.run_command import hardest_corner, pinned_worlds  # noqa: E402
 
 
 def middle(task: EnvConfig) -> dict:
@@ -49,7 +48,8 @@ def middle(task: EnvConfig) -> dict:
     return {f: sum(as_range(getattr(task, f))) / 2 for f in RANGE_FIELDS}
 
 
-#: The world sets: the ranges each pins (as ``--worlds`` pins them, one value a field).
+#: The world sets: the ranges each pins, one value a field, applied as ``evaluate --worlds`` applies them
+#: (``run_command.pinned_worlds``: a smaller arena keeps the task's density of trunks).
 WORLD_SETS = {
     "default": lambda task: {},
     "noiseless": lambda task: {"signal_noise_std": 0.0, "los_attenuation": 1.0, "source_speed_mps": 0.0},
@@ -71,7 +71,7 @@ def searchers(worlds: EnvConfig, task: EnvConfig, pinned: bool) -> dict:
 
 def measure(task: EnvConfig, name: str, episodes: int) -> dict:
     pins = WORLD_SETS[name](task)
-    worlds = dataclasses.replace(task, **{f: (v, v) for f, v in pins.items()})
+    worlds, pins = pinned_worlds(task, pins)
     rows = evaluate_policies(worlds, searchers(worlds, task, bool(pins)), episodes, split="val", task=task)
     reference = rows["particle_filter"]["per_world"]
     out = {}
