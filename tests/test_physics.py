@@ -75,15 +75,16 @@ def test_control_step_matches_stepping_the_whole_mjx_data(quad, env_config):
     # same controller must give the same flight.
     setpoint = jnp.array([1.5, -0.5, 0.3])
 
+    def full_step(_, full):
+        ctrl = rotor_thrusts(quad.params, full.qpos, full.qvel, setpoint)
+        return mjx.step(quad.mjx_model, full.replace(ctrl=ctrl))
+
     @jax.jit
     def both():
+        # Loops, not Python unrolled: 3 x substeps copies of mjx.step took half a minute to compile.
         data = quad.init_data(jnp.array([0.0, 0.0, 2.0]))
-        full = data
-        for _ in range(3 * env_config.substeps):
-            ctrl = rotor_thrusts(quad.params, full.qpos, full.qvel, setpoint)
-            full = mjx.step(quad.mjx_model, full.replace(ctrl=ctrl))
-        for _ in range(3):
-            data = quad.control_step(data, setpoint)
+        full = jax.lax.fori_loop(0, 3 * env_config.substeps, full_step, data)
+        data = jax.lax.fori_loop(0, 3, lambda _, d: quad.control_step(d, setpoint), data)
         return data, full
 
     carried, full = both()
