@@ -2,6 +2,7 @@
 and the tables they show are the declared ones."""
 
 import ast
+import functools
 import importlib.util
 import re
 import shlex
@@ -74,19 +75,20 @@ def _flags_of_parser(parser) -> set[str]:
     return {s for s in parser._option_string_actions if s.startswith("--")}
 
 
-def help_flags(command: str) -> set[str]:
+@functools.cache  # the fenced and the inline commands' tests ask for the same scripts' help
+def help_flags(command: str) -> frozenset[str]:
     """Every flag that ``command``'s ``--help`` lists."""
     if command == "train":
         from sourceseek_jax import cli
         from sourceseek_jax.config import default_config
 
-        return _flags_of_parser(cli.build_parser(default_config()))
+        return frozenset(_flags_of_parser(cli.build_parser(default_config())))
     if command in ("evaluate", "render"):
         module = importlib.import_module(f"sourceseek_jax.{command}")
-        return _flags_of_parser(module.build_parser())
+        return frozenset(_flags_of_parser(module.build_parser()))
     # A benchmark script: its own --help, in a process of its own (some set up XLA before importing JAX).
     out = subprocess.run([sys.executable, command, "--help"], cwd=ROOT, capture_output=True, text=True, check=True)
-    return set(re.findall(r"--[a-z][a-z0-9-]*", out.stdout))
+    return frozenset(re.findall(r"--[a-z][a-z0-9-]*", out.stdout))
 
 
 def documented_commands() -> list[tuple[str, str, str, list[str]]]:
@@ -123,13 +125,10 @@ def inline_commands() -> list[tuple[str, str, str, list[str]]]:
 
 
 def _unknown_flags(commands) -> list[str]:
-    known: dict[str, set[str]] = {}
     wrong = []
     for name, command, which, args in commands:
-        if which not in known:
-            known[which] = help_flags(which)
         flags = {a.split("=", 1)[0] for a in args if a.startswith("--")}
-        wrong += [f"{name}: {flag} in `{command}`" for flag in sorted(flags - known[which])]
+        wrong += [f"{name}: {flag} in `{command}`" for flag in sorted(flags - help_flags(which))]
     return wrong
 
 
