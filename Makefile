@@ -11,7 +11,7 @@ $(VENV)/.installed: pyproject.toml
 	$(PY) -m pip install -q -e '.[dev]'
 	touch $@
 
-.PHONY: install train test test-isa test-xla-default check-wheel lint bench bench-peer soak evaluate
+.PHONY: install train test test-slow test-isa test-xla-default check-wheel lint bench bench-peer soak evaluate
 install: $(VENV)/.installed
 
 train: $(VENV)/.installed
@@ -19,9 +19,14 @@ train: $(VENV)/.installed
 
 # Compilation dominates the suite; two workers (one per core) keep it short.  Whole
 # files go to a worker, the slowest first (tests/conftest.py: SLOW_FILES).
+# make test leaves out the long end-to-end runs (marker slow: training to a figure, processes
+# killed or joined); make test-slow runs them, and .ci/run runs both (docs/testing.md).
 XDIST := -n 2 --dist loadfile --no-loadscope-reorder
 test: $(VENV)/.installed
-	$(PY) -m pytest -q $(XDIST) --durations=15
+	$(PY) -m pytest -q $(XDIST) --durations=15 -m "not slow"
+
+test-slow: $(VENV)/.installed
+	$(PY) -m pytest -q $(XDIST) --durations=15 -m slow
 
 # XLA compiles for the CPU it runs on, and float results (so what is learned) follow
 # the instruction set.  This reruns the tests whose assertions depend on learned
@@ -30,7 +35,15 @@ test: $(VENV)/.installed
 # machine shows up here rather than on someone else's.  The suite compiles with
 # faster-compiling XLA flags (tests/conftest.py); test-xla-default reruns the same
 # tests with XLA's own flags, the training epoch compiled with train.py's options.
-ISAS := SSE4_2 AVX2 $(if $(shell grep -qw avx512f /proc/cpuinfo 2>/dev/null && echo y),AVX512)
+# With SKIP_NATIVE=1 (.ci/run) the rerun at this CPU's own highest instruction set is left out:
+# make test and make test-slow have just run those tests at it (on an AVX2 CPU, capped at AVX2
+# and uncapped, a training run's parameters are bit for bit the same: docs/testing.md).
+HAS_AVX512 := $(shell grep -qw avx512f /proc/cpuinfo 2>/dev/null && echo y)
+ISAS := SSE4_2 AVX2 $(if $(HAS_AVX512),AVX512)
+NATIVE_ISA := $(if $(HAS_AVX512),AVX512,$(if $(shell grep -qw avx2 /proc/cpuinfo 2>/dev/null && echo y),AVX2,SSE4_2))
+ifeq ($(SKIP_NATIVE),1)
+ISAS := $(filter-out $(NATIVE_ISA),$(ISAS))
+endif
 test-isa: $(VENV)/.installed
 	@set -e; for isa in $(ISAS); do \
 	  echo "== XLA_FLAGS=--xla_cpu_max_isa=$$isa"; \

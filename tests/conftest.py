@@ -67,8 +67,6 @@ SLOW_FILES = (
     "test_training.py",
     "test_memory.py",
     "test_baselines.py",
-    "test_distributed.py",
-    "test_reliability.py",
     "test_sharding.py",
     "test_evaluate.py",
     "test_heldout.py",
@@ -79,6 +77,8 @@ SLOW_FILES = (
     "test_replay.py",
     "test_env.py",
     "test_readme.py",
+    "test_reliability.py",
+    "test_distributed.py",
     "test_dqn_train.py",
 )
 

@@ -73,6 +73,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow
 @pytest.mark.float_sensitive
 @pytest.mark.skipif(len(jax.devices()) < 2, reason="the single-process reference needs two XLA devices")
 def test_two_processes_on_loopback_train_and_their_checkpoint_restores_in_one_process(tmp_path):

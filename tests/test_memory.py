@@ -151,6 +151,7 @@ def test_the_gru_starts_afresh_where_an_episode_begins_and_acting_carries_its_me
 MEMORY_TASK = dataclasses.replace(EASY, env=dataclasses.replace(EASY.env, history_length=0))
 
 
+@pytest.mark.slow
 @pytest.mark.float_sensitive
 def test_with_the_reading_alone_the_gru_finds_the_source_and_the_mlp_cannot():
     success = {}
@@ -168,6 +169,7 @@ GRU_ARGV = TINY_ARGV + ["--network", "gru", "--burn-in", "2", "--sequence-length
 GRU_ARGV += ["--epochs", "2", "--checkpoint-every-epochs", "1", "--eval-every", "1"]
 
 
+@pytest.mark.slow
 def test_a_gru_run_trains_resumes_bit_for_bit_evaluates_and_renders(tmp_path, capsys, monkeypatch):
     straight = tmp_path / "straight"
     assert launch.main(GRU_ARGV + ["--runs-dir", str(tmp_path), "--run-name", "straight"]) == 0

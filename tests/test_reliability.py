@@ -8,6 +8,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from sourceseek_jax import launch, runs
 from sourceseek_jax.checkpoint import trees_equal
 from sourceseek_jax.training import read_metrics
@@ -49,6 +51,7 @@ def _wait_for_checkpoint_after(run_dir: Path, epoch: int, proc, timeout=240.0) -
     raise TimeoutError(f"no checkpoint after epoch {epoch} in {timeout} s")
 
 
+@pytest.mark.slow
 def test_kill_9_at_random_moments_then_resume_matches_an_uninterrupted_run(tmp_path):
     where = ["--runs-dir", str(tmp_path)]
     # The uninterrupted reference, in this process: its programs land in the shared

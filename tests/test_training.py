@@ -169,6 +169,7 @@ EASY = Config(
 )  # fmt: skip
 
 
+@pytest.mark.slow
 @pytest.mark.float_sensitive
 def test_learns_an_easy_world_to_at_least_95_percent():
     trainer = make_train(EASY)
