@@ -9,6 +9,9 @@ greedy agent (each seed of a ``--num-seeds`` run) and with every searcher
 them over a range of one world setting instead and writes a table and a PNG.
 ``--out FILE.json`` writes the report there instead (a sweep's PNG beside it,
 ``FILE.png``), so evaluating a variant does not replace the run's own report.
+``--policies`` also takes ``MODULE:FACTORY``, a policy of the user's own
+(``run_command.custom_policy``); from Python, ``compare`` flies any dict of
+policies and returns the records eval.json holds of them.
 
 The worlds of each split, the rollouts and the rows come from ``heldout``.
 """
@@ -23,7 +26,6 @@ import jax
 import numpy as np
 
 from sourceseek_jax import hostdevices, pairing
-from sourceseek_jax.agents.baselines import baseline_policies
 from sourceseek_jax.checkpoint import CheckpointError
 from sourceseek_jax.cli import Parser
 from sourceseek_jax.config import EnvConfig
@@ -38,12 +40,13 @@ from sourceseek_jax.run_command import (
     add_world_flags,
     agent_policies,
     flying_policies,
+    is_custom,
     load_checked_run,
     parse_run_args,
-    pick,
     pinned_worlds,
     policy_names,
     requested_worlds,
+    searchers,
     world_overrides,
 )
 
@@ -80,6 +83,51 @@ def seed_spread(rows: list[dict]) -> dict:
             "per_seed": values,
         }
     return out
+
+
+def compare(
+    config: EnvConfig,
+    policies: dict,
+    episodes: int = 1000,
+    split: str = "val",
+    eval_seed: int = 0,
+    task: EnvConfig | None = None,
+    references: list[str] | None = None,
+    progress: str | None = None,
+) -> dict:
+    """Flies every policy on the same held-out worlds and pairs them, as ``evaluate`` does.
+
+    Args:
+      config: the worlds (an ``EnvConfig``).
+      policies: name -> policy (``agents.policy.Policy``): the searchers of
+        ``agents.baselines``, a trained run's ``run.policy(0)``, or one's own.
+      episodes, split, eval_seed: which held-out worlds (``heldout.eval_keys``).
+      task: what the drone was built for (its onboard filter's ranges;
+        default: ``config``).
+      references: the policies every other one is paired with (default: the
+        first).
+      progress: a progress bar's label, or None for none.
+
+    Returns:
+      What eval.json holds of them: ``{"policies": {name: row}, "paired":
+      {reference: {name: paired}}}``.  A row has the rates with their
+      intervals, steps, path efficiency, ``by_condition``, ``found_by`` and
+      ``per_world`` (each world's outcome, steps and start distance); a
+      paired record the success difference and the step ratio on the worlds
+      both found (``pairing.paired_with``).
+    """
+    rows = evaluate_policies(config, policies, episodes, eval_seed, split, task, progress=progress)
+    period, cap = config.control_period_s, config.max_episode_steps
+    for row in rows.values():
+        row["found_by"] = pairing.found_by(
+            row["per_world"]["outcome"], row["per_world"]["steps"], period, cap, DEADLINES_S
+        )
+    references = list(policies)[:1] if references is None else references
+    paired = {
+        ref: {n: pairing.paired_with(rows[ref]["per_world"], r["per_world"]) for n, r in rows.items() if n != ref}
+        for ref in references
+    }
+    return {"policies": rows, "paired": paired}
 
 
 def format_table(rows: dict) -> str:
@@ -235,9 +283,13 @@ def main(argv=None, prog: str = "python -m sourceseek_jax.evaluate") -> int:
         "env_overrides": overrides,
     }
     if args.sweep:
-        sweep = run_sweep(
-            sweep_configs, agents, wanted, args.episodes, args.eval_seed, args.split, field, task, not args.no_progress
-        )
+        try:
+            sweep = run_sweep(
+                sweep_configs, agents, wanted, args.episodes, args.eval_seed, args.split, field, task,
+                not args.no_progress,
+            )  # fmt: skip
+        except UsageError as err:  # a policy of the user's own that is not one
+            return report(PROG, err)
         print(format_sweep(sweep))
         from sourceseek_jax.plots import plot_sweep  # matplotlib: only for a sweep
 
@@ -249,23 +301,21 @@ def main(argv=None, prog: str = "python -m sourceseek_jax.evaluate") -> int:
         return 0
 
     out_path = Path(args.out) if args.out else run_dir / "eval.json"
-    policies = flying_policies(run, env_config, wanted, seeds)
+    try:
+        policies = flying_policies(run, env_config, wanted, seeds)
+    except UsageError as err:
+        return report(PROG, err)
     label = None if args.no_progress else "flying"
-    rows = evaluate_policies(env_config, policies, args.episodes, args.eval_seed, args.split, task, progress=label)
+    # Every other policy is paired with each seed's agent and with each policy of the user's own.
+    references = [*agents, *(n for n in policies if is_custom(n))]
+    compared = compare(env_config, policies, args.episodes, args.split, args.eval_seed, task, references, label)
+    rows, paired = compared["policies"], compared["paired"]
     print(format_table(rows))
     if breakdown := format_by_condition(rows):
         print(breakdown)
-    period, cap = env_config.control_period_s, env_config.max_episode_steps
-    for row in rows.values():
-        row["found_by"] = pairing.found_by(
-            row["per_world"]["outcome"], row["per_world"]["steps"], period, cap, DEADLINES_S
-        )
     print(format_found_by(rows))
     summary = {**common, "policies": rows}
-    paired = {
-        ref: {n: pairing.paired_with(rows[ref]["per_world"], r["per_world"]) for n, r in rows.items() if n != ref}
-        for ref in agents
-    }
+    period, cap = env_config.control_period_s, env_config.max_episode_steps
     for ref, against in paired.items():
         if against:
             print(format_paired(ref, against))
@@ -338,7 +388,7 @@ def run_sweep(
     collision: dict = {}
     per_seed: dict = {}
     for value, cfg in configs.items():
-        policies = {**agents, **pick(baseline_policies(cfg, task), wanted)}
+        policies = {**agents, **searchers(cfg, task, wanted)}
         label = f"{field}={value:g}" if progress else None
         rows = evaluate_policies(cfg, policies, episodes, eval_seed, split, task, progress=label)
         if len(agents) > 1:

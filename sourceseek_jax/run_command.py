@@ -5,16 +5,23 @@ The flags (``--run``, ``--checkpoint``, ``--split``, ``--eval-seed``,
 their checks, loading the run with its worlds pinned, and the choice of the
 policies that fly: one home, so the two commands read the same flags the same
 way and say the same thing about bad input.
+
+A policy of the user's own flies beside the built-in ones as ``MODULE:FACTORY``
+in ``--policies`` (``custom_policy``): ``FACTORY(config)`` (or
+``FACTORY(config, task=task)`` where it takes a ``task``) returns a policy
+(``agents.policy.Policy``) for worlds of ``config``.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import importlib
+import inspect
 from pathlib import Path
 
 from sourceseek_jax import runs
 from sourceseek_jax.agents.baselines import baseline_policies
-from sourceseek_jax.agents.policy import Policy
+from sourceseek_jax.agents.policy import FunctionPolicy, Policy
 from sourceseek_jax.checkpoint import BEST, LATEST
 from sourceseek_jax.cli import add_config_flags
 from sourceseek_jax.config import RANGE_FIELDS, EnvConfig, as_range
@@ -66,14 +73,58 @@ def add_world_flags(parser) -> None:
 
 
 def add_policies_flag(parser, default: str, default_text: str) -> None:
-    """``--policies`` (``--policy`` is its older spelling): a comma-separated list of ``policy_names``."""
+    """``--policies`` (``--policy`` is its older spelling): a comma-separated list of ``policy_names``
+    and ``MODULE:FACTORY`` policies of the user's own."""
     parser.add_argument(
         "--policies",
         "--policy",
         dest="policies",
         default=default,
-        help=f"comma-separated policies, of: {', '.join(policy_names())} (default: {default_text})",
+        help=f"comma-separated policies, of: {', '.join(policy_names())}, or MODULE:FACTORY for one of your own "
+        f"(FACTORY(config) returns a policy with init and act; docs/evaluation.md) (default: {default_text})",
     )
+
+
+def is_custom(name: str) -> bool:
+    """Whether a ``--policies`` entry names a policy of the user's own (``MODULE:FACTORY``)."""
+    return ":" in name
+
+
+def policy_factory(spec: str, flag: str = "--policies"):
+    """The factory a ``MODULE:FACTORY`` entry names, imported; a ``UsageError`` that says what is wrong."""
+    module_name, _, attr = spec.partition(":")
+    if not module_name or not attr.isidentifier():
+        raise UsageError(f"{flag} {spec}: a policy of your own is MODULE:FACTORY, e.g. mypkg.policies:make_policy")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as err:
+        raise UsageError(f"{flag} {spec}: cannot import {module_name} ({err})") from None
+    factory = getattr(module, attr, None)
+    if not callable(factory):
+        raise UsageError(f"{flag} {spec}: {module_name} has no function {attr}")
+    return factory
+
+
+def custom_policy(spec: str, config: EnvConfig, task: EnvConfig | None = None, flag: str = "--policies") -> Policy:
+    """The policy of a ``MODULE:FACTORY`` entry for worlds of ``config``: ``FACTORY(config)``, or
+    ``FACTORY(config, task=task)`` where the factory takes a ``task`` (what the drone was built for, as the
+    searchers that model the sensor are given).  A ``UsageError`` if it returns no policy."""
+    factory = policy_factory(spec, flag)
+    takes_task = "task" in inspect.signature(factory).parameters
+    policy = factory(config, task=task or config) if takes_task else factory(config)
+    if not (callable(getattr(policy, "init", None)) and callable(getattr(policy, "act", None))):
+        raise UsageError(
+            f"{flag} {spec} returned {type(policy).__name__}, not a policy with init(key) and "
+            "act(memory, observation, key) (sourceseek_jax.agents.policy)"
+        )
+    return FunctionPolicy(policy.init, policy.act, bool(getattr(policy, "privileged", False)))
+
+
+def searchers(config: EnvConfig, task: EnvConfig, wanted: list[str]) -> dict[str, Policy]:
+    """The searchers of ``wanted`` for worlds of ``config``, built for ``task``: the built-in ones in their own
+    order, then the user's ``MODULE:FACTORY`` ones in the order asked for (named as given)."""
+    own = {name: custom_policy(name, config, task) for name in wanted if is_custom(name)}
+    return {**pick(baseline_policies(config, task), wanted), **own}
 
 
 def add_progress_flag(parser) -> None:
@@ -133,13 +184,17 @@ def add_run_flags(parser, split_help: str) -> None:
 
 
 def chosen_policies(text: str, flag: str) -> list[str]:
-    """The policy names of a comma-separated ``flag``; a ``UsageError`` for an unknown one."""
+    """The policy names of a comma-separated ``flag``; a ``UsageError`` for an unknown one, or a
+    ``MODULE:FACTORY`` one that does not import."""
     names = policy_names()
     wanted = [n.strip() for n in text.split(",") if n.strip()]
-    unknown = [n for n in wanted if n not in names]
+    unknown = [n for n in wanted if n not in names and not is_custom(n)]
     if unknown or not wanted:
         given = unknown[0] if unknown else "(none)"
-        raise UsageError(f"{flag}: unknown policy {given}; allowed: {', '.join(names)}")
+        raise UsageError(f"{flag}: unknown policy {given}; allowed: {', '.join(names)}, or MODULE:FACTORY")
+    for name in wanted:
+        if is_custom(name):
+            policy_factory(name, flag)
     return wanted
 
 
@@ -170,7 +225,7 @@ def parse_run_args(parser, argv) -> tuple:
 
 def flying_policies(run, env_config: EnvConfig, wanted: list[str], seeds: int = 1) -> dict[str, Policy]:
     """The policies of ``wanted`` for worlds of ``env_config``: the agent of each of ``seeds`` seeds first
-    (``agent_policies``), then the searchers in their own order, built for the run's task (what the drone
+    (``agent_policies``), then the searchers (``searchers``), built for the run's task (what the drone
     was built for: world overrides move the worlds only)."""
     agents = agent_policies(run, seeds) if "agent" in wanted else {}
-    return {**agents, **pick(baseline_policies(env_config, run.config.env), wanted)}
+    return {**agents, **searchers(env_config, run.config.env, wanted)}

@@ -189,6 +189,10 @@ def test_out_puts_the_report_elsewhere_and_leaves_the_runs_own(two_seed_run, tmp
         (["--checkpoint", "newest"], "--checkpoint"),
         (["--out", "report.txt"], "--out report.txt: must be a .json"),
         (["--out", "no/such/dir/report.json"], "--out no/such/dir/report.json: no directory"),
+        (["--policies", "no_such_module_here:make"], "--policies no_such_module_here:make: cannot import"),
+        (["--policies", "tests.test_evaluate:missing"], "tests.test_evaluate has no function missing"),
+        (["--policies", "tests.test_evaluate:"], "a policy of your own is MODULE:FACTORY"),
+        (["--policies", "tests.test_evaluate:not_a_policy"], "returned int, not a policy with init(key)"),
     ],
 )
 def test_bad_evaluate_input_is_one_line_and_exit_2(tiny_run, extra, needle, capsys):
@@ -198,6 +202,52 @@ def test_bad_evaluate_input_is_one_line_and_exit_2(tiny_run, extra, needle, caps
     assert evaluate.main(["--run", str(tiny_run), *extra]) == 2
     assert needle in the_error_line(capsys, "evaluate")
     assert sorted(p.name for p in tiny_run.iterdir()) == before  # nothing written
+
+
+def straight_ahead(config):
+    """A policy of a user's own, as ``--policies tests.test_evaluate:straight_ahead`` builds it: +x, always."""
+    from sourceseek_jax.agents.policy import memoryless
+
+    return memoryless(lambda obs, key: jnp.int32(0))
+
+
+def toward_the_filter_estimate(config, task):
+    """One that asks for the task too: the particle filter searcher, flown under another name."""
+    from sourceseek_jax.agents.baselines import particle_filter_policy
+
+    return particle_filter_policy(config, task=task)
+
+
+def not_a_policy(config):
+    return 3
+
+
+def test_a_policy_of_ones_own_flies_paired_on_the_same_worlds_and_from_python_too(tiny_run, tmp_path, capsys):
+    from sourceseek_jax import evaluate, runs
+    from sourceseek_jax.agents.baselines import particle_filter_policy
+
+    own = ["tests.test_evaluate:straight_ahead", "tests.test_evaluate:toward_the_filter_estimate"]
+    out = tmp_path / "own.json"
+    argv = ["--run", str(tiny_run), "--episodes", "8", "--policies", ",".join(["particle_filter", *own])]
+    assert evaluate.main([*argv, "--no-progress", "--out", str(out)]) == 0
+    assert f"paired with {own[0]} on the same 8 worlds" in capsys.readouterr().out
+    report = json.loads(out.read_text())
+    assert list(report["policies"]) == ["particle_filter", *own]
+    assert set(report["paired"]) == set(own)  # each policy of one's own is paired with every other
+    assert set(report["paired"][own[0]]) == {"particle_filter", own[1]}
+    # Built with the task, the filter under another name flies as the filter does.
+    assert report["policies"][own[1]]["per_world"] == report["policies"]["particle_filter"]["per_world"]
+    # From Python: the same worlds, the same records.
+    task = runs.load_run_config(tiny_run).env
+    policies = {"particle_filter": particle_filter_policy(task), own[0]: straight_ahead(task)}
+    compared = evaluate.compare(task, policies, episodes=8, split="val")
+    for name in policies:
+        assert compared["policies"][name]["per_world"] == report["policies"][name]["per_world"]
+        assert compared["policies"][name]["found_by"] == report["policies"][name]["found_by"]
+    assert list(compared["paired"]) == ["particle_filter"]  # the first, by default
+    from_python = compared["paired"]["particle_filter"][own[0]]["success_difference"]["difference"]
+    from_the_command = report["paired"][own[0]]["particle_filter"]["success_difference"]["difference"]
+    assert from_python == pytest.approx(-from_the_command)  # the same pair, the other way round
 
 
 def test_a_run_without_checkpoints_is_one_line_and_exit_2(tmp_path, capsys):

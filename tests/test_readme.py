@@ -183,6 +183,13 @@ def test_readme_python_snippet_runs(index, tiny_run, capsys):
     assert capsys.readouterr().out.strip()  # each snippet ends by printing what it made
 
 
+def test_the_evaluation_doc_s_own_policy_example_runs(capsys):
+    (source,) = [s for s in fenced(ROOT / "docs" / "evaluation.md", {"python"}) if "evaluate.compare" in s]
+    exec(compile(source, "docs/evaluation.md python block", "exec"), {"__name__": "docs_snippet"})
+    success, ratio, worlds = capsys.readouterr().out.split()
+    assert 0.0 <= float(success) <= 1.0 and int(worlds) >= 0
+
+
 @pytest.mark.parametrize("path", DOCS, ids=lambda p: p.name)
 def test_docs_python_snippets_compile_and_import_what_they_name(path):
     for index, source in enumerate(fenced(path, {"python"})):
