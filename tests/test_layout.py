@@ -33,6 +33,7 @@ LAYERS = [
     "agents",
     "agents.policy",
     "agents.baselines",
+    "agents.planner",
     "agents.dqn",
     "agents.dqn.networks",
     "agents.dqn.losses",

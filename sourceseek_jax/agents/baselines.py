@@ -164,7 +164,7 @@ def _located(pos: jax.Array, velocity: jax.Array, obs: jax.Array, config: EnvCon
     return pos + 0.5 * (velocity + now) * config.control_period_s, now
 
 
-def _search_bound(obs: jax.Array, config: EnvConfig) -> jax.Array | None:
+def search_bound(obs: jax.Array, config: EnvConfig) -> jax.Array | None:
     """Where the source may stand, ``[-bound, bound]^2`` in the observed position's frame; None without one."""
     if not config.observe_position:
         return None
@@ -262,7 +262,7 @@ def ranging_policy(config: EnvConfig, memory_size: int = 128, explore_steps: int
         weights = (jnp.arange(memory_size) < count).astype(jnp.float32)
         estimate, determined = fit_source(positions, ranges, weights)
         estimate = jnp.where(determined, estimate, memory.estimate)
-        if (bound := _search_bound(obs, config)) is not None:  # the source stands in the search area
+        if (bound := search_bound(obs, config)) is not None:  # the source stands in the search area
             estimate = jnp.clip(estimate, -bound, bound)
         fitted = memory.fitted | determined
         free = free_headings(obs, config)
@@ -327,7 +327,7 @@ def particle_filter_policy(
     def act(memory: ParticleMemory, obs, key):
         pos, velocity = _located(memory.pos, memory.velocity, obs, config)
         altitude = obs[lay["altitude"]][0]
-        bound = _search_bound(obs, config)
+        bound = search_bound(obs, config)
         belief = belief_lib.update(memory.belief, key, pos, altitude, obs[lay["signal"]][0], model, bound)
         new = ParticleMemory(pos, velocity, belief, memory.heading)
 
