@@ -9,9 +9,11 @@ import pytest
 
 from sourceseek_jax import observation
 
-pytestmark = pytest.mark.float_sensitive
+# The Q-values' tests compare float outputs; the last two (a config's error, a network's shapes and that
+# an update moves its weights) cannot change with the instruction set.
 
 
+@pytest.mark.float_sensitive
 def test_network_shapes_and_dueling(small):
     cfg, net, params = small
     q = net.apply(params, jnp.ones((5, observation.size(cfg.env))) * 0.5)
@@ -35,6 +37,7 @@ def guide_case():
     return make_network(Config(env=env)), obs
 
 
+@pytest.mark.float_sensitive
 def test_the_guide_bonus_picks_the_belief_followers_action_and_never_changes_q():
     from sourceseek_jax import guide
     from sourceseek_jax.actions import NAMES

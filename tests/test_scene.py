@@ -2,10 +2,8 @@
 
 import jax
 import numpy as np
-import pytest
 
-# Float results (physics, rewards) against thresholds: rerun under each ISA (make test-isa).
-pytestmark = pytest.mark.float_sensitive
+# Not float_sensitive: the file holds the state's own numbers, whatever the instruction set made them.
 
 
 def test_world_mjcf_loads_in_mujoco(env, env_config, reset, tmp_path):
