@@ -138,6 +138,7 @@ def simulate(
     info_weight: float = steering.INFO_WEIGHT,
     velocity_lag: tuple[float, float] = VELOCITY_LAG,
     to_go_factor: float = TO_GO_FACTOR,
+    estimate_weight: float = 0.0,
 ) -> Rollout:
     """One rollout of the simplified task, ``len(slots)`` control steps: each step flies its slot of
     ``HORIZONTAL``, or the filter's rule where the slot is ``BASE_RULE`` (a first heading, then the rule).
@@ -189,8 +190,12 @@ def simulate(
         return (b, p_next, v_next, command, person, found_at), (p_next, xy, signal)
 
     start = (belief, pos, velocity, velocity, truth, jnp.int32(-1))  # commanded: as fast as it flies now
-    (_, p, _, _, person, found_at), (positions, trail, signal) = jax.lax.scan(step, start, jnp.arange(horizon))
-    to_go = jnp.linalg.norm(person[:2] - p) * to_go_factor / (speed * dt)
+    carry_end, (positions, trail, signal) = jax.lax.scan(step, start, jnp.arange(horizon))
+    _, p, _, _, person, found_at = carry_end
+    b_end = carry_end[0]
+    # What is left: the flight to the truth, and (``estimate_weight``) how far the filter's estimate is from it.
+    to_go = jnp.linalg.norm(person[:2] - p) * to_go_factor
+    to_go = (to_go + estimate_weight * jnp.linalg.norm(belief_lib.mean(b_end) - person[:2])) / (speed * dt)
     found = found_at > 0
     return Rollout(jnp.where(found, found_at, horizon + to_go), found, positions, trail, signal)
 
@@ -256,6 +261,7 @@ def planner_policy(
     info_weight: float = steering.INFO_WEIGHT,
     velocity_lag: tuple[float, float] = VELOCITY_LAG,
     to_go_factor: float = TO_GO_FACTOR,
+    estimate_weight: float = 0.0,
     margin: float = 1.0,
     commit: int = 5,
 ) -> FunctionPolicy:
@@ -277,7 +283,12 @@ def planner_policy(
     model = belief_lib.SensorModel.of(task or config)
     lay = observation.layout(config)
     horizontal = jnp.asarray(HORIZONTAL)
-    rollout = {"info_weight": info_weight, "velocity_lag": velocity_lag, "to_go_factor": to_go_factor}
+    rollout = {
+        "info_weight": info_weight,
+        "velocity_lag": velocity_lag,
+        "to_go_factor": to_go_factor,
+        "estimate_weight": estimate_weight,
+    }
 
     def act(memory: ParticleMemory, obs, key):
         k_filter, k_plan = jax.random.split(key)
