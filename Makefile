@@ -47,11 +47,11 @@ endif
 test-isa: $(VENV)/.installed
 	@set -e; for isa in $(ISAS); do \
 	  echo "== XLA_FLAGS=--xla_cpu_max_isa=$$isa"; \
-	  XLA_FLAGS=--xla_cpu_max_isa=$$isa $(PY) -m pytest -q $(XDIST) -m float_sensitive; \
+	  XLA_FLAGS=--xla_cpu_max_isa=$$isa $(PY) -m pytest -q $(XDIST) --durations=10 -m float_sensitive; \
 	done
 
 test-xla-default: $(VENV)/.installed
-	SOURCESEEK_TEST_XLA=default $(PY) -m pytest -q $(XDIST) -m float_sensitive
+	SOURCESEEK_TEST_XLA=default $(PY) -m pytest -q $(XDIST) --durations=10 -m float_sensitive
 
 # A plain (non-editable) install: the wheel, in a fresh venv, used from outside the checkout.
 check-wheel: $(VENV)/.installed

@@ -65,28 +65,55 @@ def pytest_unconfigure(config):
 #: them a second time at once on the other worker.
 SLOW_FILES = (
     "test_training.py",
-    "test_memory.py",
-    "test_baselines.py",
-    "test_sharding.py",
-    "test_evaluate.py",
     "test_heldout.py",
+    "test_evaluate.py",
+    "test_sharding.py",
+    "test_readme.py",
     "test_wrappers.py",
+    "test_baselines.py",
+    "test_memory.py",
     "test_render.py",
-    "test_cli.py",
+    "test_belief.py",
     "test_gym_env.py",
+    "test_cli.py",
     "test_replay.py",
     "test_env.py",
-    "test_readme.py",
     "test_reliability.py",
     "test_distributed.py",
     "test_dqn_train.py",
 )
 
 
+#: The same for the other tiers, by their ``-m``, whose files take other times: in both the
+#: gru's two trainings alone take as long as much of one worker's share.
+TIER_FILES = {
+    "slow": (
+        "test_memory.py",
+        "test_reliability.py",
+        "test_training.py",
+        "test_render.py",
+        "test_baselines.py",
+        "test_distributed.py",
+        "test_planner.py",
+    ),
+    "float_sensitive": (
+        "test_memory.py",
+        "test_training.py",
+        "test_baselines.py",
+        "test_planner.py",
+        "test_heldout.py",
+        "test_sharding.py",
+        "test_wrappers.py",
+    ),
+}
+
+
 def pytest_collection_modifyitems(session, config, items):
+    order = TIER_FILES.get(config.getoption("markexpr"), SLOW_FILES)
+
     def rank(item):
         name = item.path.name
-        return SLOW_FILES.index(name) if name in SLOW_FILES else len(SLOW_FILES)
+        return order.index(name) if name in order else len(order)
 
     items.sort(key=rank)  # stable: the order within a file, and among the rest, is kept
 

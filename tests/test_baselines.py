@@ -176,6 +176,7 @@ def test_the_particle_filter_posterior_collapses_onto_the_source_in_noise_free_w
         assert error < 1.0 and last < 1.5, (error, last)
 
 
+@pytest.mark.slow
 @pytest.mark.float_sensitive
 @pytest.mark.parametrize("noise,least", [(0.0, 0.95), (0.05, 0.80)])
 def test_particle_filter_finds_the_source_in_test_forest_worlds(noise, least):

@@ -73,8 +73,9 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+# Not float_sensitive: the two processes and the one give the same run bit for bit (checked under
+# SSE4.2, AVX2 and XLA's own flags), whatever numbers the instruction set makes of it.
 @pytest.mark.slow
-@pytest.mark.float_sensitive
 @pytest.mark.skipif(len(jax.devices()) < 2, reason="the single-process reference needs two XLA devices")
 def test_two_processes_on_loopback_train_and_their_checkpoint_restores_in_one_process(tmp_path):
     coordinator = f"127.0.0.1:{_free_port()}"
@@ -115,9 +116,9 @@ def test_two_processes_on_loopback_train_and_their_checkpoint_restores_in_one_pr
     assert loaded.epoch == 2
     np.testing.assert_array_equal(np.asarray(restored.replay.action), np.asarray(carry.replay.action))
     np.testing.assert_array_equal(np.asarray(restored.replay.last), np.asarray(carry.replay.last))
-    np.testing.assert_allclose(np.asarray(restored.env.obs), np.asarray(carry.env.obs), rtol=1e-5, atol=1e-5)
+    np.testing.assert_array_equal(np.asarray(restored.env.obs), np.asarray(carry.env.obs))
     for a, b in zip(jax.tree.leaves(restored.train.params), jax.tree.leaves(carry.train.params), strict=True):
-        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     # And it goes on training here.
     after, metrics = epoch(trainer.placement.put(restored))
     assert int(after.iteration) == 3 * config.train.iterations_per_epoch

@@ -83,6 +83,7 @@ def test_a_rollout_of_one_truth_flies_and_reads_as_the_task_does():
     assert bool(home.found) and 10 <= int(home.steps_to_find) < 30
 
 
+@pytest.mark.slow
 @pytest.mark.float_sensitive
 def test_with_the_ideal_sensor_and_a_standing_person_it_finds_the_person_where_the_filter_does():
     worlds = EnvConfig()  # 40 trunks in 40 m, the ideal sensor, a person standing still

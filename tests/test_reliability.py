@@ -83,6 +83,7 @@ def test_kill_9_at_random_moments_then_resume_matches_an_uninterrupted_run(tmp_p
     assert [r["epoch"] for r in read_metrics(run_dir / "metrics.jsonl")] == list(range(1, EPOCHS + 1))
 
 
+@pytest.mark.slow
 def test_ctrl_c_saves_a_checkpoint_exits_0_and_says_how_to_resume(tmp_path):
     run_dir = tmp_path / "int"
     proc = _train(TINY + ["--runs-dir", str(tmp_path), "--run-name", "int", "--epochs", "1000"],

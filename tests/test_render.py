@@ -33,6 +33,7 @@ def _steps(printed: str) -> dict:
     return {name: int(n) for name, n in re.findall(r"(\w+) (?:found|crashed|timed out) in (\d+) steps", line)}
 
 
+@pytest.mark.slow
 @needs_gl
 def test_a_video_has_a_frame_per_step_in_mp4_and_gif(tiny_run, tmp_path, capsys):
     run = shutil.copytree(tiny_run, tmp_path / "r")
