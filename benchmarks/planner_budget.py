@@ -36,11 +36,11 @@ from sourceseek_jax.run_command import WORLD_SETS, pinned_worlds  # noqa: E402
 def decision_ms(policy, env: SourceSeekEnv, steps: int = 12) -> float:
     """One world's ``act``, compiled, in ms (best of 5), after ``steps`` steps of that policy's own flight."""
     state = jax.jit(env.reset)(jax.random.key(0))
-    act = jax.jit(policy.act)
+    act, step = jax.jit(policy.act), jax.jit(env.step)
     memory = policy.init(jax.random.key(1))
     for t in range(steps):  # past the exploration: the planner plans from here
         action, memory = act(memory, state.obs, jax.random.key(t))
-        state = jax.jit(env.step)(state, action)
+        state = step(state, action)
     return 1e3 * best_of(lambda: act(memory, state.obs, jax.random.key(99)))
 
 
@@ -102,8 +102,7 @@ def main() -> None:
         ratio = paired["step_ratio"]
         ms = decision_ms(planner, env)
         label = f"{truths} truths x {horizon} steps"
-        low, high = ratio["ci95"] if ratio["ratio"] is not None else (None, None)
-        ratio_text = "-" if ratio["ratio"] is None else f"{ratio['ratio']:.3f} [{low:.3f}, {high:.3f}]"
+        ratio_text = "-" if ratio["ratio"] is None else "{:.3f} [{:.3f}, {:.3f}]".format(ratio["ratio"], *ratio["ci95"])
         print(
             f"  {label:20s}  {row['success_rate']:.3f}    {row['collision_rate']:.3f}    "
             f"{ratio_text} ({ratio['worlds']})   {ms:8.1f}  ({time.perf_counter() - started:.0f})",
