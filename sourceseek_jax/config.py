@@ -443,6 +443,16 @@ class LearnerPart:
         "needs belief_particles > 0",
         at_least(0),
     )
+    demo_weight: float = param(
+        0.0,
+        "weight of the large-margin loss that lifts the guide's heading (sourceseek_jax.guide) above the other "
+        "actions' Q-values by demo_margin, on every replayed observation (DQfD; agents/dqn/demonstrations.py); "
+        "learning only, never when choosing; 0 is off; needs belief_particles > 0",
+        at_least(0),
+    )
+    demo_margin: float = param(
+        0.1, "the margin of demo_weight's loss, in Q-value units (the learning reward's)", at_least(0)
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -561,6 +571,9 @@ class Config:
         if self.train.guide_bonus > 0 and not self.env.belief_particles:
             bonus = self.train.guide_bonus
             raise ValueError(f"guide_bonus must be 0 without the onboard filter (belief_particles=0), got {bonus!r}")
+        if self.train.demo_weight > 0 and not self.env.belief_particles:
+            weight = self.train.demo_weight
+            raise ValueError(f"demo_weight must be 0 without the onboard filter (belief_particles=0), got {weight!r}")
         if self.train.target_success > 0 and not self.train.eval_every_epochs:
             target = self.train.target_success
             raise ValueError(f"target_success must be 0 without validation (eval_every_epochs=0), got {target!r}")

@@ -36,6 +36,7 @@ LAYERS = [
     "agents.planner",
     "agents.dqn",
     "agents.dqn.networks",
+    "agents.dqn.demonstrations",
     "agents.dqn.losses",
     "agents.dqn.train",
     "pairing",

@@ -10,6 +10,7 @@ import optax
 
 from sourceseek_jax import guide
 from sourceseek_jax import replay as replay_lib
+from sourceseek_jax.agents.dqn import demonstrations
 from sourceseek_jax.config import TrainConfig
 
 
@@ -57,6 +58,20 @@ def _weighted_loss(cfg: TrainConfig, err: jax.Array, weight: jax.Array) -> jax.A
     return jnp.sum(weight * per_sample) / jnp.maximum(jnp.sum(weight), 1.0)
 
 
+def _demo_term(cfg: TrainConfig, q: jax.Array, obs: jax.Array, weight: jax.Array, guide_actions) -> jax.Array:
+    """``cfg.demo_weight`` times the ``weight``-ed mean of the large-margin loss
+    (``demonstrations.margin_loss``) on the guide's action of each observation ``obs``; 0 when off."""
+    if not cfg.demo_weight:
+        return jnp.zeros((), q.dtype)
+    per_sample = demonstrations.margin_loss(q, guide_actions(obs), cfg.demo_margin)
+    return cfg.demo_weight * jnp.sum(weight * per_sample) / jnp.maximum(jnp.sum(weight), 1.0)
+
+
+def _check_guide(cfg: TrainConfig, guide_actions, name: str) -> None:
+    if (cfg.guide_bonus or cfg.demo_weight) and guide_actions is None:
+        raise ValueError(f"{name}: guide_bonus and demo_weight need guide_actions")
+
+
 def make_loss(cfg: TrainConfig, network, guide_actions: Callable | None = None) -> Callable:
     """``loss(params, target_params, batch) -> (loss, mean Q of the actions taken)``.
 
@@ -64,10 +79,10 @@ def make_loss(cfg: TrainConfig, network, guide_actions: Callable | None = None) 
     samples of weight 0 (``replay.Batch.weight``) do not count.  With
     ``cfg.guide_bonus``, the bootstrap action is picked as acting picks one
     (``networks.preferences``), with the bonus on the guide's action of each
-    bootstrap observation (``guide_actions(obs)``).
+    bootstrap observation (``guide_actions(obs)``).  With ``cfg.demo_weight``, the large-margin loss on
+    the guide's action of each observation is added (``demonstrations``).
     """
-    if cfg.guide_bonus and guide_actions is None:
-        raise ValueError("make_loss: guide_bonus needs guide_actions")
+    _check_guide(cfg, guide_actions, "make_loss")
 
     def loss(params, target_params, batch: replay_lib.Batch):
         q = network.apply(params, batch.obs)
@@ -81,7 +96,8 @@ def make_loss(cfg: TrainConfig, network, guide_actions: Callable | None = None) 
         target = jax.lax.stop_gradient(
             td_targets(batch.reward, batch.discount, next_target, next_online, cfg.double_dqn, next_bonus)
         )
-        return _weighted_loss(cfg, q_taken - target, batch.weight), jnp.mean(q_taken)
+        demo = _demo_term(cfg, q, batch.obs, batch.weight, guide_actions)
+        return _weighted_loss(cfg, q_taken - target, batch.weight) + demo, jnp.mean(q_taken)
 
     return loss
 
@@ -97,10 +113,10 @@ def make_sequence_loss(cfg: TrainConfig, network, guide_actions: Callable | None
     (``replay.n_step_returns`` over the rows after it, Double DQN, the guide bonus on the bootstrap
     action), whose bootstrap rows are the sequence's own.  The memory starts again from the initial
     one after every episode seam (``last``).  A truncated step, whose successor is not stored, does not
-    count, nor does a sequence rejection failed to replace (weight 0).
+    count, nor does a sequence rejection failed to replace (weight 0).  ``cfg.demo_weight`` adds the
+    large-margin loss on the learned steps, as ``make_loss`` does.
     """
-    if cfg.guide_bonus and guide_actions is None:
-        raise ValueError("make_sequence_loss: guide_bonus needs guide_actions")
+    _check_guide(cfg, guide_actions, "make_sequence_loss")
     burn, learn, n = cfg.burn_in, cfg.sequence_length, cfg.n_step
 
     def loss(params, target_params, seqs: replay_lib.Sequences):
@@ -145,6 +161,7 @@ def make_sequence_loss(cfg: TrainConfig, network, guide_actions: Callable | None
         terminated = jnp.swapaxes(seqs.terminated, 0, 1)[burn : burn + learn]
         truncated = last[burn : burn + learn] & ~terminated
         weight = flat(jnp.where(truncated, 0.0, seqs.weight[None, :]))
-        return _weighted_loss(cfg, flat(q_taken) - target, weight), jnp.mean(q_taken)
+        demo = _demo_term(cfg, flat(q[:learn]), flat(obs[burn : burn + learn]), weight, guide_actions)
+        return _weighted_loss(cfg, flat(q_taken) - target, weight) + demo, jnp.mean(q_taken)
 
     return loss

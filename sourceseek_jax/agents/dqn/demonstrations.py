@@ -1,0 +1,31 @@
+"""Learning from a demonstrator: the large-margin loss of DQfD (Hester et al. 2018, eq. 2).
+
+The demonstrator is the guide (``sourceseek_jax.guide``): the heading toward
+the onboard filter's estimate, which every observation holds.  So where
+DQfD labels only the demonstrator's own transitions, here every replayed
+observation carries the demonstrator's action, as in DAgger: the label is
+what the guide would fly from the state the agent reached.
+
+The loss lifts the demonstrator's Q-value above every other action's by
+``margin``; once it stands that far above them it is 0, so TD learning alone
+decides whether another action is worth more.  It shapes the learned values
+only: the greedy action stays the network's argmax, with no term added when
+choosing.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+
+def margin_loss(q: jax.Array, demo_action: jax.Array, margin: float) -> jax.Array:
+    """(...): ``max_a [Q(s, a) + margin * (a != a_E)] - Q(s, a_E)`` for Q-values ``q`` (..., A) and the
+    demonstrator's actions ``a_E`` (...) int.
+
+    At least 0; 0 exactly where the demonstrator's value leads every other by ``margin`` or more.
+    """
+    num_actions = q.shape[-1]
+    others = margin * (1.0 - jax.nn.one_hot(demo_action, num_actions, dtype=q.dtype))
+    demo_q = jnp.take_along_axis(q, demo_action[..., None], axis=-1)[..., 0]
+    return jnp.max(q + others, axis=-1) - demo_q
