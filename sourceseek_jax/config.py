@@ -453,6 +453,13 @@ class LearnerPart:
     demo_margin: float = param(
         0.1, "the margin of demo_weight's loss, in Q-value units (the learning reward's)", at_least(0)
     )
+    action_gap: float = param(
+        0.0,
+        "advantage learning's alpha (Bellemare et al. 2016): the TD target of an action less alpha times "
+        "how far the target network values it below its best at that state, which widens the gaps between "
+        "actions; 0 is plain Q-learning",
+        within(0, 1, right=")"),
+    )
 
 
 @dataclasses.dataclass(frozen=True)

@@ -99,3 +99,61 @@ def test_loss_and_gradient_are_the_textbook_double_dqn_huber_loss(small, double_
     np.testing.assert_allclose(got, want, rtol=1e-5)
     for g, w in zip(jax.tree.leaves(grads), jax.tree.leaves(want_grads), strict=True):
         np.testing.assert_allclose(g, w, rtol=1e-4, atol=1e-6)
+
+
+def test_advantage_learning_hand_values():
+    from sourceseek_jax.agents.dqn.losses import advantage_learning
+
+    target = jnp.array([1.0, 2.0, 3.0])
+    q_here = jnp.array([[1.0, 4.0, 2.0], [0.5, 0.0, 0.0], [1.0, 1.0, 1.0]])
+    action = jnp.array([0, 0, 2])
+    # Row 0: action 0 lies 3 below the best (4), so 0.5 * 3 comes off; row 1 took the best; row 2 a tie.
+    np.testing.assert_allclose(advantage_learning(target, q_here, action, 0.5), [-0.5, 2.0, 3.0], rtol=1e-6)
+    np.testing.assert_allclose(advantage_learning(target, q_here, action, 0.0), target)
+
+
+def test_the_advantage_learning_loss_is_the_brute_force_one(small):
+    import dataclasses
+
+    import optax
+
+    from sourceseek_jax.agents.dqn.losses import make_loss
+
+    cfg, net, params = small
+    alpha = 0.6
+    train = dataclasses.replace(cfg.train, action_gap=alpha)
+    target_params = net.init(jax.random.key(2), jnp.zeros((1, observation.size(cfg.env))))
+    k = jax.random.split(jax.random.key(8), 4)
+    obs = jax.random.uniform(k[0], (16, observation.size(cfg.env)), minval=0.1)
+    batch = replay_lib.Batch(
+        obs=obs,
+        action=jax.random.randint(k[1], (16,), 0, 7),
+        reward=jax.random.normal(k[2], (16,)),
+        discount=jnp.full(16, 0.97).at[:4].set(0.0),
+        next_obs=jax.random.uniform(k[3], obs.shape, minval=0.1),
+        weight=jnp.ones(16),
+    )
+
+    def brute(p):
+        rows = range(16)
+        q = net.apply(p, batch.obs)
+        here, nxt, pick = (
+            net.apply(target_params, batch.obs),
+            net.apply(target_params, batch.next_obs),
+            net.apply(p, batch.next_obs),
+        )
+        total = 0.0
+        for i in rows:
+            a = int(batch.action[i])
+            y = batch.reward[i] + batch.discount[i] * nxt[i, int(jnp.argmax(pick[i]))]
+            y = y - alpha * (jnp.max(here[i]) - here[i, a])
+            total = total + optax.huber_loss(q[i, a] - jax.lax.stop_gradient(y), delta=train.huber_delta)
+        return total / 16
+
+    (got, _), grads = jax.value_and_grad(make_loss(train, net), has_aux=True)(params, target_params, batch)
+    want, want_grads = jax.value_and_grad(brute)(params)
+    np.testing.assert_allclose(got, want, rtol=1e-5)
+    plain = make_loss(dataclasses.replace(train, action_gap=0.0), net)(params, target_params, batch)[0]
+    assert abs(float(plain) - float(got)) > 1e-4  # the gap term changed the loss
+    for g, w in zip(jax.tree.leaves(grads), jax.tree.leaves(want_grads), strict=True):
+        np.testing.assert_allclose(g, w, rtol=1e-4, atol=1e-6)

@@ -81,13 +81,16 @@ class _Dense(nn.Module):
         return nn.Dense(NUM_ACTIONS)(obs)
 
 
-@pytest.mark.parametrize("double_dqn, guide_bonus", [(True, 0.0), (False, 0.0), (True, 0.5)])
-def test_the_sequence_loss_is_the_transition_loss_on_the_same_steps(double_dqn, guide_bonus):
+@pytest.mark.parametrize(
+    "double_dqn, guide_bonus, action_gap, demo_weight",
+    [(True, 0.0, 0.0, 0.0), (False, 0.0, 0.0, 0.0), (True, 0.5, 0.0, 0.0), (True, 0.0, 0.6, 0.7)],
+)
+def test_the_sequence_loss_is_the_transition_loss_on_the_same_steps(double_dqn, guide_bonus, action_gap, demo_weight):
     """Without memory to tell them apart, each learned step of a sequence is one n-step transition: built here
     by brute force from the rows (episode seams, truncations), the transition loss of them all is the same."""
     burn, learn, n, gamma = 2, 5, 3, 0.9
     cfg = TrainConfig(burn_in=burn, sequence_length=learn, n_step=n, gamma=gamma, double_dqn=double_dqn)
-    cfg = dataclasses.replace(cfg, guide_bonus=guide_bonus)
+    cfg = dataclasses.replace(cfg, guide_bonus=guide_bonus, action_gap=action_gap, demo_weight=demo_weight)
     state, _ = _episodes_replay(rows=40, steps=40)
     seqs = replay.sample_sequences(state, jax.random.key(3), 12, burn + learn + n)
     guide = lambda obs: (obs[..., 2] > 0).astype(jnp.int32)  # noqa: E731  some action of each observation

@@ -49,6 +49,17 @@ def td_targets(
     return reward + discount * bootstrap
 
 
+def advantage_learning(target: jax.Array, q_target_here: jax.Array, action: jax.Array, alpha: float) -> jax.Array:
+    """The advantage-learning target (Bellemare et al. 2016, "Increasing the action gap"): ``target`` (...)
+    less ``alpha`` times how far the target network's value of the taken ``action`` (...) lies below its best
+    at the same observation (``q_target_here`` (..., A)).  The best action's target is unchanged and every
+    other's is lowered, so the learned gaps between actions widen by about 1 / (1 - alpha); the greedy
+    action of the optimal values is unchanged.
+    """
+    gap = jnp.max(q_target_here, axis=-1) - _taken(q_target_here, action)
+    return target - alpha * gap
+
+
 def _weighted_loss(cfg: TrainConfig, err: jax.Array, weight: jax.Array) -> jax.Array:
     """The ``weight``-ed mean of the Huber (or squared) TD errors ``err``; weight 0 does not count."""
     if cfg.loss == "huber":
@@ -79,7 +90,8 @@ def make_loss(cfg: TrainConfig, network, guide_actions: Callable | None = None) 
     samples of weight 0 (``replay.Batch.weight``) do not count.  With
     ``cfg.guide_bonus``, the bootstrap action is picked as acting picks one
     (``networks.preferences``), with the bonus on the guide's action of each
-    bootstrap observation (``guide_actions(obs)``).  With ``cfg.demo_weight``, the large-margin loss on
+    bootstrap observation (``guide_actions(obs)``).  With ``cfg.action_gap`` the target is advantage
+    learning's (``advantage_learning``).  With ``cfg.demo_weight``, the large-margin loss on
     the guide's action of each observation is added (``demonstrations``).
     """
     _check_guide(cfg, guide_actions, "make_loss")
@@ -93,9 +105,10 @@ def make_loss(cfg: TrainConfig, network, guide_actions: Callable | None = None) 
         next_bonus = None
         if cfg.guide_bonus:
             next_bonus = guide.bonus(guide_actions(batch.next_obs), cfg.guide_bonus)
-        target = jax.lax.stop_gradient(
-            td_targets(batch.reward, batch.discount, next_target, next_online, cfg.double_dqn, next_bonus)
-        )
+        target = td_targets(batch.reward, batch.discount, next_target, next_online, cfg.double_dqn, next_bonus)
+        if cfg.action_gap:
+            target = advantage_learning(target, network.apply(target_params, batch.obs), batch.action, cfg.action_gap)
+        target = jax.lax.stop_gradient(target)
         demo = _demo_term(cfg, q, batch.obs, batch.weight, guide_actions)
         return _weighted_loss(cfg, q_taken - target, batch.weight) + demo, jnp.mean(q_taken)
 
@@ -113,8 +126,9 @@ def make_sequence_loss(cfg: TrainConfig, network, guide_actions: Callable | None
     (``replay.n_step_returns`` over the rows after it, Double DQN, the guide bonus on the bootstrap
     action), whose bootstrap rows are the sequence's own.  The memory starts again from the initial
     one after every episode seam (``last``).  A truncated step, whose successor is not stored, does not
-    count, nor does a sequence rejection failed to replace (weight 0).  ``cfg.demo_weight`` adds the
-    large-margin loss on the learned steps, as ``make_loss`` does.
+    count, nor does a sequence rejection failed to replace (weight 0).  ``cfg.action_gap`` and
+    ``cfg.demo_weight`` (advantage learning, the large-margin loss) act on the learned steps as in
+    ``make_loss``.
     """
     _check_guide(cfg, guide_actions, "make_sequence_loss")
     burn, learn, n = cfg.burn_in, cfg.sequence_length, cfg.n_step
@@ -157,6 +171,10 @@ def make_sequence_loss(cfg: TrainConfig, network, guide_actions: Callable | None
             )
         )
         action = jnp.swapaxes(seqs.action, 0, 1)[burn : burn + learn]
+        if cfg.action_gap:
+            target = jax.lax.stop_gradient(
+                advantage_learning(target, flat(q_target[:learn]), flat(action), cfg.action_gap)
+            )
         q_taken = _taken(q[:learn], action)  # (L, B)
         terminated = jnp.swapaxes(seqs.terminated, 0, 1)[burn : burn + learn]
         truncated = last[burn : burn + learn] & ~terminated
