@@ -619,11 +619,12 @@ REALISTIC_TASK = {
 def default_config() -> Config:
     """The ``default`` preset: the realistic task (``REALISTIC_TASK``), learned in 80 epochs, half of
     whose exploration follows the onboard filter's estimate (``explore_guide``), with each climb
-    charged at once (``altitude_shaping``); the agent keeps to the heading toward that estimate unless
-    it has learned one worth 0.1 more (``guide_bonus``)."""
+    charged at once (``altitude_shaping``); the heading toward that estimate teaches the Q-values through
+    DQfD's large-margin loss (``demo_weight``, a margin of 0.1), and the greedy action is the network's
+    argmax alone (no ``guide_bonus``)."""
     return Config(
         env=EnvConfig(**REALISTIC_TASK),
-        train=TrainConfig(epochs=80, explore_guide=0.5, altitude_shaping=0.5, guide_bonus=0.1, eval_every_epochs=40),
+        train=TrainConfig(epochs=80, explore_guide=0.5, altitude_shaping=0.5, demo_weight=1.0, eval_every_epochs=40),
     )
 
 
