@@ -66,6 +66,13 @@ def test_the_guide_bonus_picks_the_belief_followers_action_and_never_changes_q()
         assert int(make_policy(net, params).act((), o, jax.random.key(0))[0]) == best
 
 
+def test_the_choice_rule_names_a_bonus_only_where_there_is_one():
+    from sourceseek_jax.agents.dqn.networks import choice_rule
+
+    assert choice_rule(0.0) == "the Q-network's argmax alone"
+    assert choice_rule(0.1) == "the Q-network's argmax with 0.1 added to the guide's heading (--guide-bonus)"
+
+
 def test_a_guide_bonus_needs_the_onboard_filter():
     from sourceseek_jax.config import Config, EnvConfig, TrainConfig
 

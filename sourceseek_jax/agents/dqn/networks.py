@@ -285,6 +285,14 @@ def preferences(q: jax.Array, guide_actions: jax.Array | None, bonus: float) -> 
     return q + guide.bonus(guide_actions, bonus) if bonus else q
 
 
+def choice_rule(bonus: float) -> str:
+    """How the greedy agent of a run with guide bonus ``bonus`` chooses (``preferences``), in words, as
+    ``evaluate`` reports it."""
+    if not bonus:
+        return "the Q-network's argmax alone"
+    return f"the Q-network's argmax with {bonus:g} added to the guide's heading (--guide-bonus)"
+
+
 def make_policy(
     network: Network | RecurrentNetwork, params, guide_bonus: float = 0.0, guide_actions: Callable | None = None
 ) -> FunctionPolicy:
