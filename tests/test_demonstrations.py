@@ -70,8 +70,11 @@ def test_the_dqn_loss_adds_the_weighted_margin_term_on_the_guides_actions(small)
         hinge = jnp.maximum(0.0, margin - lead)
         return td + weight * jnp.sum(batch.weight * hinge) / jnp.sum(batch.weight)
 
-    (got, _), grads = jax.value_and_grad(make_loss(train, net, guide_actions), has_aux=True)(params, params, batch)
-    want, want_grads = jax.value_and_grad(by_hand)(params)
+    # Compiled: op by op, the two gradients take seconds.
+    (got, _), grads = jax.jit(jax.value_and_grad(make_loss(train, net, guide_actions), has_aux=True))(
+        params, params, batch
+    )
+    want, want_grads = jax.jit(jax.value_and_grad(by_hand))(params)
     np.testing.assert_allclose(got, want, rtol=1e-5)
     assert float(optax.tree.norm(grads)) > 0
     for g, w in zip(jax.tree.leaves(grads), jax.tree.leaves(want_grads), strict=True):

@@ -94,8 +94,9 @@ def test_loss_and_gradient_are_the_textbook_double_dqn_huber_loss(small, double_
         return jnp.sum(batch.weight * per_sample) / jnp.sum(batch.weight)
 
     loss = make_loss(train, net)
-    (got, _), grads = jax.value_and_grad(loss, has_aux=True)(params, target_params, batch)
-    want, want_grads = jax.value_and_grad(textbook)(params)
+    # Compiled: op by op, the two gradients take seconds.
+    (got, _), grads = jax.jit(jax.value_and_grad(loss, has_aux=True))(params, target_params, batch)
+    want, want_grads = jax.jit(jax.value_and_grad(textbook))(params)
     np.testing.assert_allclose(got, want, rtol=1e-5)
     for g, w in zip(jax.tree.leaves(grads), jax.tree.leaves(want_grads), strict=True):
         np.testing.assert_allclose(g, w, rtol=1e-4, atol=1e-6)
@@ -135,25 +136,19 @@ def test_the_advantage_learning_loss_is_the_brute_force_one(small):
     )
 
     def brute(p):
-        rows = range(16)
+        rows = jnp.arange(16)
         q = net.apply(p, batch.obs)
-        here, nxt, pick = (
-            net.apply(target_params, batch.obs),
-            net.apply(target_params, batch.next_obs),
-            net.apply(p, batch.next_obs),
-        )
-        total = 0.0
-        for i in rows:
-            a = int(batch.action[i])
-            y = batch.reward[i] + batch.discount[i] * nxt[i, int(jnp.argmax(pick[i]))]
-            y = y - alpha * (jnp.max(here[i]) - here[i, a])
-            total = total + optax.huber_loss(q[i, a] - jax.lax.stop_gradient(y), delta=train.huber_delta)
-        return total / 16
+        here, nxt = net.apply(target_params, batch.obs), net.apply(target_params, batch.next_obs)
+        pick = jnp.argmax(net.apply(p, batch.next_obs), axis=-1)  # Double DQN
+        y = batch.reward + batch.discount * nxt[rows, pick]
+        y = y - alpha * (jnp.max(here, axis=-1) - here[rows, batch.action])
+        return jnp.mean(optax.huber_loss(q[rows, batch.action] - jax.lax.stop_gradient(y), delta=train.huber_delta))
 
-    (got, _), grads = jax.value_and_grad(make_loss(train, net), has_aux=True)(params, target_params, batch)
-    want, want_grads = jax.value_and_grad(brute)(params)
+    # Compiled: op by op, the two gradients take seconds.
+    (got, _), grads = jax.jit(jax.value_and_grad(make_loss(train, net), has_aux=True))(params, target_params, batch)
+    want, want_grads = jax.jit(jax.value_and_grad(brute))(params)
     np.testing.assert_allclose(got, want, rtol=1e-5)
-    plain = make_loss(dataclasses.replace(train, action_gap=0.0), net)(params, target_params, batch)[0]
+    plain = jax.jit(make_loss(dataclasses.replace(train, action_gap=0.0), net))(params, target_params, batch)[0]
     assert abs(float(plain) - float(got)) > 1e-4  # the gap term changed the loss
     for g, w in zip(jax.tree.leaves(grads), jax.tree.leaves(want_grads), strict=True):
         np.testing.assert_allclose(g, w, rtol=1e-4, atol=1e-6)
