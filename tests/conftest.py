@@ -217,6 +217,24 @@ def reset(env):
     return jax.jit(env.reset)  # compiled once: a reset run op by op costs seconds
 
 
+def random_batch(env_config, seed: int, weight, discount):
+    """16 made-up transitions for the loss tests: observations in [0.1, 1), random actions and rewards,
+    the given ``discount`` (16,) and ``weight`` (16,)."""
+    from sourceseek_jax import observation
+    from sourceseek_jax import replay as replay_lib
+
+    k = jax.random.split(jax.random.key(seed), 4)
+    obs = jax.random.uniform(k[0], (16, observation.size(env_config)), minval=0.1)
+    return replay_lib.Batch(
+        obs=obs,
+        action=jax.random.randint(k[1], (16,), 0, 7),
+        reward=jax.random.normal(k[2], (16,)),
+        discount=discount,
+        next_obs=jax.random.uniform(k[3], obs.shape, minval=0.1),
+        weight=weight,
+    )
+
+
 def the_error_line(capsys, prog: str) -> str:
     """The one line a refused command printed on stderr, checked to be one line from ``prog``."""
     lines = capsys.readouterr().err.strip().splitlines()

@@ -10,11 +10,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sourceseek_jax import observation
-from sourceseek_jax import replay as replay_lib
 from sourceseek_jax.agents.dqn.demonstrations import margin_loss
 from sourceseek_jax.agents.dqn.losses import make_loss
 from sourceseek_jax.config import Config, EnvConfig, TrainConfig
+
+from .conftest import random_batch
 
 
 def test_margin_loss_hand_values():
@@ -47,16 +47,8 @@ def test_the_dqn_loss_adds_the_weighted_margin_term_on_the_guides_actions(small)
     cfg, net, params = small
     weight, margin = 0.7, 0.3
     train = dataclasses.replace(cfg.train, demo_weight=weight, demo_margin=margin)
-    k = jax.random.split(jax.random.key(7), 4)
-    obs = jax.random.uniform(k[0], (16, observation.size(cfg.env)), minval=0.1)
-    batch = replay_lib.Batch(
-        obs=obs,
-        action=jax.random.randint(k[1], (16,), 0, 7),
-        reward=jax.random.normal(k[2], (16,)),
-        discount=jnp.full(16, 0.97),
-        next_obs=jax.random.uniform(k[3], obs.shape, minval=0.1),
-        weight=jnp.ones(16).at[10:].set(0.0),
-    )
+    batch = random_batch(cfg.env, 7, weight=jnp.ones(16).at[10:].set(0.0), discount=jnp.full(16, 0.97))
+    obs = batch.obs
     demo = jnp.arange(16) % 7  # a made-up guide: a different action in each row
 
     def guide_actions(o):

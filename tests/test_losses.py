@@ -13,7 +13,7 @@ from sourceseek_jax.agents.dqn.train import (
     make_update_step,
 )
 
-from .conftest import JIT_VARIANTS
+from .conftest import JIT_VARIANTS, random_batch
 
 pytestmark = pytest.mark.float_sensitive
 
@@ -73,16 +73,7 @@ def test_loss_and_gradient_are_the_textbook_double_dqn_huber_loss(small, double_
     cfg, net, params = small
     train = dataclasses.replace(cfg.train, double_dqn=double_dqn)
     target_params = net.init(jax.random.key(1), jnp.zeros((1, observation.size(cfg.env))))
-    k = jax.random.split(jax.random.key(6), 4)
-    obs = jax.random.uniform(k[0], (16, observation.size(cfg.env)), minval=0.1)
-    batch = replay_lib.Batch(
-        obs=obs,
-        action=jax.random.randint(k[1], (16,), 0, 7),
-        reward=jax.random.normal(k[2], (16,)),
-        discount=jnp.full(16, 0.97).at[:4].set(0.0),
-        next_obs=jax.random.uniform(k[3], obs.shape, minval=0.1),
-        weight=jnp.ones(16).at[12:].set(0.0),
-    )
+    batch = random_batch(cfg.env, 6, weight=jnp.ones(16).at[12:].set(0.0), discount=jnp.full(16, 0.97).at[:4].set(0.0))
 
     def textbook(p):
         q_taken = net.apply(p, batch.obs)[jnp.arange(16), batch.action]
@@ -124,16 +115,7 @@ def test_the_advantage_learning_loss_is_the_brute_force_one(small):
     alpha = 0.6
     train = dataclasses.replace(cfg.train, action_gap=alpha)
     target_params = net.init(jax.random.key(2), jnp.zeros((1, observation.size(cfg.env))))
-    k = jax.random.split(jax.random.key(8), 4)
-    obs = jax.random.uniform(k[0], (16, observation.size(cfg.env)), minval=0.1)
-    batch = replay_lib.Batch(
-        obs=obs,
-        action=jax.random.randint(k[1], (16,), 0, 7),
-        reward=jax.random.normal(k[2], (16,)),
-        discount=jnp.full(16, 0.97).at[:4].set(0.0),
-        next_obs=jax.random.uniform(k[3], obs.shape, minval=0.1),
-        weight=jnp.ones(16),
-    )
+    batch = random_batch(cfg.env, 8, weight=jnp.ones(16), discount=jnp.full(16, 0.97).at[:4].set(0.0))
 
     def brute(p):
         rows = jnp.arange(16)
