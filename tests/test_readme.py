@@ -196,8 +196,17 @@ def test_docs_python_snippets_compile_and_import_what_they_name(path):
         for node in ast.walk(ast.parse(source, f"{path.name} python block {index}")):
             if isinstance(node, ast.ImportFrom) and node.module.startswith("sourceseek_jax"):
                 module = importlib.import_module(node.module)
-                for alias in node.names:
-                    assert hasattr(module, alias.name), f"{path.name}: {node.module}.{alias.name}"
+                for alias in node.names:  # a name the module defines, or a submodule of a package
+                    named = hasattr(module, alias.name) or _is_submodule(f"{node.module}.{alias.name}")
+                    assert named, f"{path.name}: {node.module}.{alias.name}"
+
+
+def _is_submodule(name: str) -> bool:
+    try:
+        importlib.import_module(name)
+    except ModuleNotFoundError:
+        return False
+    return True
 
 
 def test_readme_is_a_short_guide_with_the_essentials_first():
