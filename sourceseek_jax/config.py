@@ -564,6 +564,10 @@ class TrainConfig(EvaluationPart, NetworkPart, ShapingPart, LearnerPart, ReplayP
         validate(self)
 
 
+#: The learner's fields that use the guide (``sourceseek_jax.guide``), so need the onboard filter.
+GUIDED_FIELDS = ("explore_guide", "guide_bonus", "demo_weight")
+
+
 @dataclasses.dataclass(frozen=True)
 class Config:
     """A whole run: the worlds and the learner."""
@@ -572,15 +576,10 @@ class Config:
     train: TrainConfig = dataclasses.field(default_factory=TrainConfig)
 
     def __post_init__(self):
-        if self.train.explore_guide > 0 and not self.env.belief_particles:
-            guide = self.train.explore_guide
-            raise ValueError(f"explore_guide must be 0 without the onboard filter (belief_particles=0), got {guide!r}")
-        if self.train.guide_bonus > 0 and not self.env.belief_particles:
-            bonus = self.train.guide_bonus
-            raise ValueError(f"guide_bonus must be 0 without the onboard filter (belief_particles=0), got {bonus!r}")
-        if self.train.demo_weight > 0 and not self.env.belief_particles:
-            weight = self.train.demo_weight
-            raise ValueError(f"demo_weight must be 0 without the onboard filter (belief_particles=0), got {weight!r}")
+        for name in GUIDED_FIELDS:  # each reads the guide, which reads the onboard filter
+            value = getattr(self.train, name)
+            if value > 0 and not self.env.belief_particles:
+                raise ValueError(f"{name} must be 0 without the onboard filter (belief_particles=0), got {value!r}")
         if self.train.target_success > 0 and not self.train.eval_every_epochs:
             target = self.train.target_success
             raise ValueError(f"target_success must be 0 without validation (eval_every_epochs=0), got {target!r}")

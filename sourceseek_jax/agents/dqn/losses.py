@@ -60,13 +60,18 @@ def advantage_learning(target: jax.Array, q_target_here: jax.Array, action: jax.
     return target - alpha * gap
 
 
+def _weighted_mean(per_sample: jax.Array, weight: jax.Array) -> jax.Array:
+    """The ``weight``-ed mean of ``per_sample``; weight 0 does not count (and an all-0 batch gives 0)."""
+    return jnp.sum(weight * per_sample) / jnp.maximum(jnp.sum(weight), 1.0)
+
+
 def _weighted_loss(cfg: TrainConfig, err: jax.Array, weight: jax.Array) -> jax.Array:
     """The ``weight``-ed mean of the Huber (or squared) TD errors ``err``; weight 0 does not count."""
     if cfg.loss == "huber":
         per_sample = optax.huber_loss(err, delta=cfg.huber_delta)
     else:
         per_sample = 0.5 * err**2
-    return jnp.sum(weight * per_sample) / jnp.maximum(jnp.sum(weight), 1.0)
+    return _weighted_mean(per_sample, weight)
 
 
 def _demo_term(cfg: TrainConfig, q: jax.Array, obs: jax.Array, weight: jax.Array, guide_actions) -> jax.Array:
@@ -75,7 +80,7 @@ def _demo_term(cfg: TrainConfig, q: jax.Array, obs: jax.Array, weight: jax.Array
     if not cfg.demo_weight:
         return jnp.zeros((), q.dtype)
     per_sample = demonstrations.margin_loss(q, guide_actions(obs), cfg.demo_margin)
-    return cfg.demo_weight * jnp.sum(weight * per_sample) / jnp.maximum(jnp.sum(weight), 1.0)
+    return cfg.demo_weight * _weighted_mean(per_sample, weight)
 
 
 def _check_guide(cfg: TrainConfig, guide_actions, name: str) -> None:
