@@ -453,6 +453,14 @@ class LearnerPart:
     demo_margin: float = param(
         0.1, "the margin of demo_weight's loss, in Q-value units (the learning reward's)", at_least(0)
     )
+    demo_filter: float = param(
+        0.0,
+        "the Q-filter on demo_weight's labels (Nair et al. 2018): a second head of the mlp network, the critic, "
+        "learns by TD alone, and the label is the guide's heading unless the critic values another heading "
+        "above it by more than demo_filter, where that heading is the label; learning only, the greedy action "
+        "never reads the critic; 0 is off (the guide's heading is always the label); needs demo_weight > 0",
+        at_least(0),
+    )
     action_gap: float = param(
         0.0,
         "advantage learning's alpha (Bellemare et al. 2016): the TD target of an action less alpha times "
@@ -580,6 +588,9 @@ class Config:
             value = getattr(self.train, name)
             if value > 0 and not self.env.belief_particles:
                 raise ValueError(f"{name} must be 0 without the onboard filter (belief_particles=0), got {value!r}")
+        if self.train.demo_filter > 0 and not (self.train.demo_weight > 0 and self.train.network == "mlp"):
+            value = self.train.demo_filter
+            raise ValueError(f"demo_filter needs demo_weight > 0 and the mlp network, got {value!r}")
         if self.train.target_success > 0 and not self.train.eval_every_epochs:
             target = self.train.target_success
             raise ValueError(f"target_success must be 0 without validation (eval_every_epochs=0), got {target!r}")
@@ -619,12 +630,13 @@ def default_config() -> Config:
     """The ``default`` preset: the realistic task (``REALISTIC_TASK``), learned in 80 epochs, half of
     whose exploration follows the onboard filter's estimate (``explore_guide``), with each climb
     charged at once (``altitude_shaping``); the heading toward that estimate teaches the Q-values through
-    DQfD's large-margin loss (``demo_weight``, a margin of 0.1), and the greedy action is the network's
-    argmax alone (no ``guide_bonus``)."""
-    return Config(
-        env=EnvConfig(**REALISTIC_TASK),
-        train=TrainConfig(epochs=80, explore_guide=0.5, altitude_shaping=0.5, demo_weight=1.0, eval_every_epochs=40),
+    DQfD's large-margin loss (``demo_weight``, a margin of 0.1) wherever a critic learned by TD alone does
+    not value another heading above it by more than 0.1 (``demo_filter``), and the greedy action is the
+    network's argmax alone (no ``guide_bonus``)."""
+    train = TrainConfig(
+        epochs=80, explore_guide=0.5, altitude_shaping=0.5, demo_weight=1.0, demo_filter=0.1, eval_every_epochs=40
     )
+    return Config(env=EnvConfig(**REALISTIC_TASK), train=train)
 
 
 def ideal_config() -> Config:

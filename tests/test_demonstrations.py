@@ -1,4 +1,4 @@
-"""agents.dqn.demonstrations: DQfD's large-margin loss, and its term in the DQN loss."""
+"""agents.dqn.demonstrations: DQfD's large-margin loss, its term in the DQN loss, and the Q-filter on its labels."""
 
 import dataclasses
 
@@ -11,7 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sourceseek_jax.agents.dqn.demonstrations import margin_loss
-from sourceseek_jax.agents.dqn.losses import make_loss
+from sourceseek_jax.agents.dqn.losses import _filtered_labels, make_loss
+from sourceseek_jax.agents.dqn.networks import make_network
 from sourceseek_jax.config import Config, EnvConfig, TrainConfig
 
 from .conftest import random_batch
@@ -81,3 +82,104 @@ def test_demonstrations_need_the_onboard_filter():
     with pytest.raises(ValueError, match="^demo_weight must be >= 0"):
         TrainConfig(demo_weight=-1.0)
     assert Config(env=EnvConfig(belief_particles=16), train=TrainConfig(demo_weight=1.0)).train.demo_weight == 1.0
+
+
+def test_the_q_filter_keeps_the_guides_heading_unless_the_critic_prefers_another_by_more_than_it():
+    cfg = TrainConfig(demo_weight=1.0, demo_filter=0.1)
+    critic = jnp.array(
+        [
+            [1.0, 1.05, 0.9, 0.0, 0.0, 0.0, 0.0],  # action 1 leads the guide's 0 by 0.05 < 0.1: the guide's
+            [1.0, 1.2, 0.9, 0.0, 0.0, 0.0, 0.0],  # by 0.2 > 0.1: the critic's choice
+            [0.0, 0.0, 3.0, 0.0, 0.0, 0.0, 0.0],  # the guide's heading is the critic's best anyway
+        ]
+    )
+    np.testing.assert_array_equal(_filtered_labels(cfg, critic, jnp.array([0, 0, 2])), [0, 1, 2])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(-50.0, 50.0), min_size=7, max_size=7), st.integers(0, 6), st.floats(0.001, 2.0))
+def test_q_filter_labels_follow_the_critic_only_where_it_leads_the_guide_by_more_than_the_filter(
+    values, heading, filter_
+):
+    values = np.asarray(values, np.float32)  # as the critic holds them
+    label = int(_filtered_labels(TrainConfig(demo_weight=1.0, demo_filter=filter_), jnp.asarray(values), heading))
+    lead = values.max() - values[heading]  # how far the critic's best lies above the guide's heading
+    if lead < filter_ - 1e-4:
+        assert label == heading
+    elif lead > filter_ + 1e-4:
+        assert values[label] == values.max()
+
+
+def test_the_critic_head_leaves_the_q_values_and_the_greedy_action_alone(small):
+    cfg = dataclasses.replace(small[0], env=dataclasses.replace(small[0].env, belief_particles=16))
+    cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, demo_weight=1.0))
+    net = make_network(cfg)
+    critic_net = make_network(dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, demo_filter=0.1)))
+    assert critic_net.critic and not net.critic
+    obs = random_batch(cfg.env, 3, weight=jnp.ones(16), discount=jnp.ones(16)).obs
+    params = jax.jit(net.init)(jax.random.key(0), obs[:1])  # compiled: op by op, a network's init takes seconds
+    both = jax.jit(critic_net.init)(jax.random.key(0), obs[:1])
+    # The acting layers are named and drawn as without the critic: the same parameters, the same values.
+    shared = {"params": {k: v for k, v in both["params"].items() if k in params["params"]}}
+    assert set(shared["params"]) == set(params["params"]) and len(both["params"]) > len(params["params"])
+    for a, b in zip(jax.tree.leaves(shared), jax.tree.leaves(params), strict=True):
+        np.testing.assert_array_equal(a, b)
+    q, critic = jax.jit(critic_net.apply, static_argnums=2)(both, obs, True)
+    np.testing.assert_allclose(jax.jit(critic_net.apply)(both, obs), q, rtol=1e-6)
+    np.testing.assert_allclose(q, jax.jit(net.apply)(params, obs), rtol=1e-6)
+    assert not np.allclose(critic, q)  # a head of its own
+    with pytest.raises(ValueError, match="with_critic needs a network built with critic=True"):
+        net.apply(params, obs, True)
+
+
+def test_the_dqn_loss_with_the_q_filter_adds_the_critics_td_loss_and_the_margin_on_its_labels(small):
+    cfg, _, _ = small
+    weight, margin, filter_ = 0.7, 0.3, 1.0
+    train = dataclasses.replace(cfg.train, demo_weight=weight, demo_margin=margin, demo_filter=filter_)
+    cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, belief_particles=16), train=train)
+    net = make_network(cfg)
+    batch = random_batch(cfg.env, 11, weight=jnp.ones(16).at[12:].set(0.0), discount=jnp.full(16, 0.97))
+    params = net.init(jax.random.key(1), batch.obs[:1])
+    target_params = net.init(jax.random.key(2), batch.obs[:1])
+    guide_actions = lambda o: jnp.argmax(o[..., :4], axis=-1)  # noqa: E731  a made-up guide that reads each obs
+    heading, next_heading = guide_actions(batch.obs), guide_actions(batch.next_obs)
+    assert len(set(heading.tolist())) > 1 and not np.array_equal(heading, next_heading)
+    w = batch.weight
+
+    def by_hand(p):
+        q, critic = net.apply(p, batch.obs, True)
+        td = make_loss(dataclasses.replace(train, demo_weight=0.0, demo_filter=0.0), net)(p, target_params, batch)[0]
+        # The critic's own Double-DQN target, its bootstrap action picked with the filter on the guide's heading.
+        _, next_online = net.apply(p, batch.next_obs, True)
+        _, next_target = net.apply(target_params, batch.next_obs, True)
+        pick = jnp.argmax(next_online + filter_ * jax.nn.one_hot(next_heading, 7), axis=-1)
+        target = batch.reward + batch.discount * next_target[jnp.arange(16), pick]
+        err = critic[jnp.arange(16), batch.action] - jax.lax.stop_gradient(target)
+        critic_td = jnp.sum(w * optax.huber_loss(err, delta=train.huber_delta)) / jnp.sum(w)
+        c = jax.lax.stop_gradient(critic)
+        labels = jnp.where(jnp.max(c, axis=-1) - c[jnp.arange(16), heading] > filter_, jnp.argmax(c, axis=-1), heading)
+        others = jnp.where(jax.nn.one_hot(labels, 7) > 0, -jnp.inf, q)
+        hinge = jnp.maximum(0.0, margin - (q[jnp.arange(16), labels] - jnp.max(others, axis=-1)))
+        return td + critic_td + weight * jnp.sum(w * hinge) / jnp.sum(w), labels
+
+    (got, _), grads = jax.jit(jax.value_and_grad(make_loss(train, net, guide_actions), has_aux=True))(
+        params, target_params, batch
+    )
+    (want, labels), want_grads = jax.jit(jax.value_and_grad(by_hand, has_aux=True))(params)
+    assert 0 < int(jnp.sum(labels != heading)) < 16  # the critic overrules the guide on some rows, not all
+    np.testing.assert_allclose(got, want, rtol=1e-5)
+    for g, wg in zip(jax.tree.leaves(grads), jax.tree.leaves(want_grads), strict=True):
+        np.testing.assert_allclose(g, wg, rtol=1e-4, atol=1e-6)
+    with pytest.raises(ValueError, match="demo_filter needs demo_weight > 0"):
+        make_loss(dataclasses.replace(train, demo_weight=0.0), net, guide_actions)
+
+
+def test_the_q_filter_needs_the_margin_loss_and_the_mlp():
+    env = EnvConfig(belief_particles=16)
+    with pytest.raises(ValueError, match=r"^demo_filter needs demo_weight > 0 and the mlp network, got 0\.1$"):
+        Config(env=env, train=TrainConfig(demo_filter=0.1))
+    with pytest.raises(ValueError, match="^demo_filter needs demo_weight > 0 and the mlp network"):
+        Config(env=env, train=TrainConfig(demo_weight=1.0, demo_filter=0.1, network="gru"))
+    with pytest.raises(ValueError, match="^demo_filter must be >= 0"):
+        TrainConfig(demo_filter=-0.1)
+    assert Config(env=env, train=TrainConfig(demo_weight=1.0, demo_filter=0.1)).train.demo_filter == 0.1

@@ -83,6 +83,24 @@ def _demo_term(cfg: TrainConfig, q: jax.Array, obs: jax.Array, weight: jax.Array
     return cfg.demo_weight * _weighted_mean(per_sample, weight)
 
 
+def _filtered_labels(cfg: TrainConfig, critic_q: jax.Array, guide_heading: jax.Array) -> jax.Array:
+    """The margin loss's labels under the Q-filter (``cfg.demo_filter``): the critic's argmax with
+    ``demo_filter`` on the guide's heading, so the guide's heading unless the critic's values ``critic_q``
+    (..., A) put another heading above it by more than that."""
+    return jnp.argmax(jax.lax.stop_gradient(critic_q) + guide.bonus(guide_heading, cfg.demo_filter), axis=-1)
+
+
+def _critic_td_loss(cfg: TrainConfig, critic, next_critic_target, next_critic_online, batch, guide_actions):
+    """The critic head's TD loss: ``make_loss``'s TD target on the critic's own values, its bootstrap
+    action picked with ``cfg.demo_filter`` on the guide's heading, as the labels it sets pick (the policy
+    the acting head learns to fly)."""
+    next_bonus = guide.bonus(guide_actions(batch.next_obs), cfg.demo_filter)
+    target = td_targets(
+        batch.reward, batch.discount, next_critic_target, next_critic_online, cfg.double_dqn, next_bonus
+    )
+    return _weighted_loss(cfg, _taken(critic, batch.action) - jax.lax.stop_gradient(target), batch.weight)
+
+
 def _check_guide(cfg: TrainConfig, guide_actions, name: str) -> None:
     if (cfg.guide_bonus or cfg.demo_weight) and guide_actions is None:
         raise ValueError(f"{name}: guide_bonus and demo_weight need guide_actions")
@@ -97,25 +115,39 @@ def make_loss(cfg: TrainConfig, network, guide_actions: Callable | None = None) 
     (``networks.preferences``), with the bonus on the guide's action of each
     bootstrap observation (``guide_actions(obs)``).  With ``cfg.action_gap`` the target is advantage
     learning's (``advantage_learning``).  With ``cfg.demo_weight``, the large-margin loss on
-    the guide's action of each observation is added (``demonstrations``).
+    the guide's action of each observation is added (``demonstrations``).  With ``cfg.demo_filter`` the
+    network has a critic head (``networks.QNetwork.critic``) whose TD loss is added too, and the margin
+    loss's label is the critic's choice (``_filtered_labels``) in place of the guide's heading.
     """
     _check_guide(cfg, guide_actions, "make_loss")
+    if cfg.demo_filter and not cfg.demo_weight:
+        raise ValueError("make_loss: demo_filter needs demo_weight > 0")
+
+    def values(params, obs):  # (the Q-values, the critic's or None)
+        return network.apply(params, obs, True) if cfg.demo_filter else (network.apply(params, obs), None)
 
     def loss(params, target_params, batch: replay_lib.Batch):
-        q = network.apply(params, batch.obs)
+        q, critic = values(params, batch.obs)
         q_taken = _taken(q, batch.action)
-        next_target = network.apply(target_params, batch.next_obs)
-        next_online = network.apply(params, batch.next_obs) if cfg.double_dqn else next_target
+        next_target, next_critic_target = values(target_params, batch.next_obs)
+        next_online, next_critic_online = (
+            values(params, batch.next_obs) if cfg.double_dqn else (next_target, next_critic_target)
+        )
         # The guide's bonus on each bootstrap observation, to pick its action as acting does.
         next_bonus = None
         if cfg.guide_bonus:
             next_bonus = guide.bonus(guide_actions(batch.next_obs), cfg.guide_bonus)
         target = td_targets(batch.reward, batch.discount, next_target, next_online, cfg.double_dqn, next_bonus)
         if cfg.action_gap:
-            target = advantage_learning(target, network.apply(target_params, batch.obs), batch.action, cfg.action_gap)
+            target = advantage_learning(target, values(target_params, batch.obs)[0], batch.action, cfg.action_gap)
         target = jax.lax.stop_gradient(target)
-        demo = _demo_term(cfg, q, batch.obs, batch.weight, guide_actions)
-        return _weighted_loss(cfg, q_taken - target, batch.weight) + demo, jnp.mean(q_taken)
+        td = _weighted_loss(cfg, q_taken - target, batch.weight)
+        if not cfg.demo_filter:
+            return td + _demo_term(cfg, q, batch.obs, batch.weight, guide_actions), jnp.mean(q_taken)
+        critic_td = _critic_td_loss(cfg, critic, next_critic_target, next_critic_online, batch, guide_actions)
+        labels = _filtered_labels(cfg, critic, guide_actions(batch.obs))
+        demo = cfg.demo_weight * _weighted_mean(demonstrations.margin_loss(q, labels, cfg.demo_margin), batch.weight)
+        return td + critic_td + demo, jnp.mean(q_taken)
 
     return loss
 

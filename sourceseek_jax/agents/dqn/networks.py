@@ -101,6 +101,8 @@ class QNetwork(nn.Module):
       hidden: widths of the dense layers after the concatenation (seed: 512, 64).
       dueling: split the head into value and advantage streams.
       layer_norm: layer norm after each dense layer.
+      critic: a second Q-network beside it, the critic (``TrainConfig.demo_filter``): the same layers,
+        none shared.  The greedy action never reads it.
     """
 
     env_config: EnvConfig
@@ -108,11 +110,18 @@ class QNetwork(nn.Module):
     hidden: Sequence[int] = (512, 64)
     dueling: bool = False
     layer_norm: bool = False
+    critic: bool = False
 
     @nn.compact
-    def __call__(self, obs: jax.Array) -> jax.Array:
-        x = _trunk(self.env_config, self.conv_features, obs)
-        return _head(_dense(x, self.hidden, self.layer_norm), self.dueling)
+    def __call__(self, obs: jax.Array, with_critic: bool = False):
+        """(..., 7) Q-values of ``obs`` (..., size); with ``with_critic``, (those, the critic's (..., 7))."""
+        q = _head(_dense(_trunk(self.env_config, self.conv_features, obs), self.hidden, self.layer_norm), self.dueling)
+        if not self.critic:
+            if with_critic:
+                raise ValueError("with_critic needs a network built with critic=True (TrainConfig.demo_filter)")
+            return q
+        critic = _head(_dense(_trunk(self.env_config, self.conv_features, obs), self.hidden, self.layer_norm), self.dueling)
+        return (q, critic) if with_critic else q
 
 
 class _ResettingGRU(nn.Module):
@@ -252,7 +261,7 @@ def _layers(config: Config) -> dict:
 
 def make_mlp(config: Config) -> QNetwork:
     """The ``mlp`` network: ``QNetwork`` with the config's conv, dense, dueling and layer-norm fields."""
-    return QNetwork(**_layers(config))
+    return QNetwork(**_layers(config), critic=config.train.demo_filter > 0)
 
 
 def make_gru(config: Config) -> RecurrentQNetwork:
