@@ -455,7 +455,7 @@ class LearnerPart:
     )
     demo_filter: float = param(
         0.0,
-        "the Q-filter on demo_weight's labels (Nair et al. 2018): a second head of the mlp network, the critic, "
+        "the Q-filter on demo_weight's labels (Nair et al. 2018): a second Q-network beside the mlp one, the critic, "
         "learns by TD alone, and the label is the guide's heading unless the critic values another heading "
         "above it by more than demo_filter, where that heading is the label; learning only, the greedy action "
         "never reads the critic; 0 is off (the guide's heading is always the label); needs demo_weight > 0",

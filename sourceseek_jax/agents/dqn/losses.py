@@ -91,9 +91,9 @@ def _filtered_labels(cfg: TrainConfig, critic_q: jax.Array, guide_heading: jax.A
 
 
 def _critic_td_loss(cfg: TrainConfig, critic, next_critic_target, next_critic_online, batch, guide_actions):
-    """The critic head's TD loss: ``make_loss``'s TD target on the critic's own values, its bootstrap
+    """The critic's TD loss: ``make_loss``'s TD target on the critic's own values, its bootstrap
     action picked with ``cfg.demo_filter`` on the guide's heading, as the labels it sets pick (the policy
-    the acting head learns to fly)."""
+    the agent's network learns to fly)."""
     next_bonus = guide.bonus(guide_actions(batch.next_obs), cfg.demo_filter)
     target = td_targets(
         batch.reward, batch.discount, next_critic_target, next_critic_online, cfg.double_dqn, next_bonus
@@ -116,7 +116,7 @@ def make_loss(cfg: TrainConfig, network, guide_actions: Callable | None = None) 
     bootstrap observation (``guide_actions(obs)``).  With ``cfg.action_gap`` the target is advantage
     learning's (``advantage_learning``).  With ``cfg.demo_weight``, the large-margin loss on
     the guide's action of each observation is added (``demonstrations``).  With ``cfg.demo_filter`` the
-    network has a critic head (``networks.QNetwork.critic``) whose TD loss is added too, and the margin
+    network has a critic beside it (``networks.QNetwork.critic``) whose TD loss is added too, and the margin
     loss's label is the critic's choice (``_filtered_labels``) in place of the guide's heading.
     """
     _check_guide(cfg, guide_actions, "make_loss")

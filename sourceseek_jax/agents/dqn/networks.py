@@ -115,12 +115,18 @@ class QNetwork(nn.Module):
     @nn.compact
     def __call__(self, obs: jax.Array, with_critic: bool = False):
         """(..., 7) Q-values of ``obs`` (..., size); with ``with_critic``, (those, the critic's (..., 7))."""
-        q = _head(_dense(_trunk(self.env_config, self.conv_features, obs), self.hidden, self.layer_norm), self.dueling)
-        if not self.critic:
-            if with_critic:
-                raise ValueError("with_critic needs a network built with critic=True (TrainConfig.demo_filter)")
-            return q
-        critic = _head(_dense(_trunk(self.env_config, self.conv_features, obs), self.hidden, self.layer_norm), self.dueling)
+
+        def q_values(x):  # the layers are this module's own, a new set at each call
+            return _head(
+                _dense(_trunk(self.env_config, self.conv_features, x), self.hidden, self.layer_norm), self.dueling
+            )
+
+        q = q_values(obs)
+        if with_critic and not self.critic:
+            raise ValueError("with_critic needs a network built with critic=True (TrainConfig.demo_filter)")
+        if not (with_critic or (self.critic and self.is_initializing())):
+            return q  # choosing: the critic is not run
+        critic = q_values(obs)
         return (q, critic) if with_critic else q
 
 
