@@ -110,7 +110,7 @@ def test_q_filter_labels_follow_the_critic_only_where_it_leads_the_guide_by_more
         assert values[label] == values.max()
 
 
-def test_the_critic_head_leaves_the_q_values_and_the_greedy_action_alone(small):
+def test_the_critic_network_leaves_the_q_values_and_the_greedy_action_alone(small):
     cfg = dataclasses.replace(small[0], env=dataclasses.replace(small[0].env, belief_particles=16))
     cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, demo_weight=1.0))
     net = make_network(cfg)
@@ -127,7 +127,7 @@ def test_the_critic_head_leaves_the_q_values_and_the_greedy_action_alone(small):
     q, critic = jax.jit(critic_net.apply, static_argnums=2)(both, obs, True)
     np.testing.assert_allclose(jax.jit(critic_net.apply)(both, obs), q, rtol=1e-6)
     np.testing.assert_allclose(q, jax.jit(net.apply)(params, obs), rtol=1e-6)
-    assert not np.allclose(critic, q)  # a head of its own
+    assert not np.allclose(critic, q)  # layers of its own
     with pytest.raises(ValueError, match="with_critic needs a network built with critic=True"):
         net.apply(params, obs, True)
 
@@ -139,8 +139,8 @@ def test_the_dqn_loss_with_the_q_filter_adds_the_critics_td_loss_and_the_margin_
     cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, belief_particles=16), train=train)
     net = make_network(cfg)
     batch = random_batch(cfg.env, 11, weight=jnp.ones(16).at[12:].set(0.0), discount=jnp.full(16, 0.97))
-    params = net.init(jax.random.key(1), batch.obs[:1])
-    target_params = net.init(jax.random.key(2), batch.obs[:1])
+    init = jax.jit(net.init)  # compiled: op by op, a network's init takes seconds
+    params, target_params = init(jax.random.key(1), batch.obs[:1]), init(jax.random.key(2), batch.obs[:1])
     guide_actions = lambda o: jnp.argmax(o[..., :4], axis=-1)  # noqa: E731  a made-up guide that reads each obs
     heading, next_heading = guide_actions(batch.obs), guide_actions(batch.next_obs)
     assert len(set(heading.tolist())) > 1 and not np.array_equal(heading, next_heading)

@@ -74,12 +74,18 @@ def _weighted_loss(cfg: TrainConfig, err: jax.Array, weight: jax.Array) -> jax.A
     return _weighted_mean(per_sample, weight)
 
 
-def _demo_term(cfg: TrainConfig, q: jax.Array, obs: jax.Array, weight: jax.Array, guide_actions) -> jax.Array:
+def _demo_term(
+    cfg: TrainConfig, q: jax.Array, obs: jax.Array, weight: jax.Array, guide_actions, critic_q: jax.Array | None = None
+) -> jax.Array:
     """``cfg.demo_weight`` times the ``weight``-ed mean of the large-margin loss
-    (``demonstrations.margin_loss``) on the guide's action of each observation ``obs``; 0 when off."""
+    (``demonstrations.margin_loss``) on the guide's action of each observation ``obs``, or with the critic's
+    values ``critic_q`` on the Q-filter's labels (``_filtered_labels``); 0 when off."""
     if not cfg.demo_weight:
         return jnp.zeros((), q.dtype)
-    per_sample = demonstrations.margin_loss(q, guide_actions(obs), cfg.demo_margin)
+    labels = guide_actions(obs)
+    if critic_q is not None:
+        labels = _filtered_labels(cfg, critic_q, labels)
+    per_sample = demonstrations.margin_loss(q, labels, cfg.demo_margin)
     return cfg.demo_weight * _weighted_mean(per_sample, weight)
 
 
@@ -141,13 +147,10 @@ def make_loss(cfg: TrainConfig, network, guide_actions: Callable | None = None) 
         if cfg.action_gap:
             target = advantage_learning(target, values(target_params, batch.obs)[0], batch.action, cfg.action_gap)
         target = jax.lax.stop_gradient(target)
-        td = _weighted_loss(cfg, q_taken - target, batch.weight)
-        if not cfg.demo_filter:
-            return td + _demo_term(cfg, q, batch.obs, batch.weight, guide_actions), jnp.mean(q_taken)
-        critic_td = _critic_td_loss(cfg, critic, next_critic_target, next_critic_online, batch, guide_actions)
-        labels = _filtered_labels(cfg, critic, guide_actions(batch.obs))
-        demo = cfg.demo_weight * _weighted_mean(demonstrations.margin_loss(q, labels, cfg.demo_margin), batch.weight)
-        return td + critic_td + demo, jnp.mean(q_taken)
+        total = _weighted_loss(cfg, q_taken - target, batch.weight)
+        if cfg.demo_filter:
+            total = total + _critic_td_loss(cfg, critic, next_critic_target, next_critic_online, batch, guide_actions)
+        return total + _demo_term(cfg, q, batch.obs, batch.weight, guide_actions, critic), jnp.mean(q_taken)
 
     return loss
 
