@@ -105,7 +105,9 @@ def course_deg(positions: np.ndarray, t: int, previous: float | None, span: int 
 
 
 class MapView:
-    """The arena from above: trunks, the person, the path so far; below it, the heat reading over time.
+    """The arena from above: trunks, the person, the path so far, and where given the searcher's belief (its
+    particles, each drawn by its weight, and their weighted mean, its estimate); below it, the heat reading
+    over time.
 
     Args:
       config: the world's ``EnvConfig``.
@@ -142,6 +144,8 @@ class MapView:
         (self.path,) = self.ax.plot([], [], lw=1.2, color="tab:blue")
         (self.drone,) = self.ax.plot([], [], "o", ms=5, color="tab:blue")
         (self.person,) = self.ax.plot([], [], "r*", ms=10)
+        self.particles = self.ax.scatter([], [], s=[], color="tab:green", alpha=0.35, linewidths=0)
+        (self.estimate,) = self.ax.plot([], [], "X", ms=7, color="darkgreen")
         self.goal = matplotlib.patches.Circle((0, 0), config.goal_radius_m, fill=False, ls="--", color="red")
         self.ax.add_patch(self.goal)
         (self.signal,) = self.signal_ax.plot([], [], lw=1.0, color="tab:orange")
@@ -151,8 +155,12 @@ class MapView:
         self.title_text = title
         self.width, self.height = width, height
 
-    def frame(self, positions: np.ndarray, source, signals: np.ndarray, t: int, outcome: str | None) -> np.ndarray:
-        """(H, W, 3) uint8 after step ``t``: ``positions`` (T, 3) and ``signals`` (T,) up to ``t`` are shown."""
+    def frame(
+        self, positions: np.ndarray, source, signals: np.ndarray, t: int, outcome: str | None, belief=None
+    ) -> np.ndarray:
+        """(H, W, 3) uint8 after step ``t``: ``positions`` (T, 3) and ``signals`` (T,) up to ``t`` are shown,
+        and ``belief`` (particles (N, 2), weights (N,); NaN particles are padding) where given."""
+        self._draw_belief(belief)
         shown = positions[: t + 1]
         self.path.set_data(shown[:, 0], shown[:, 1])
         self.drone.set_data(shown[-1:, 0], shown[-1:, 1])
@@ -166,6 +174,19 @@ class MapView:
         self.ax.set_title(f"{self.title_text}  step {t}{status}", fontsize=8)
         self.fig.canvas.draw()
         return np.asarray(self.fig.canvas.buffer_rgba())[..., :3].copy()
+
+    def _draw_belief(self, belief) -> None:
+        """The particles, a particle of the average weight drawn at 4 points squared, and their weighted mean."""
+        particles, weights = (np.zeros((0, 2)), np.zeros(0)) if belief is None else map(np.asarray, belief)
+        kept = np.all(np.isfinite(particles), axis=-1) & (weights > 0)
+        particles, weights = particles[kept], weights[kept]
+        self.particles.set_offsets(particles)
+        self.particles.set_sizes(np.clip(4.0 * weights * len(weights), 0.5, 40.0) if len(weights) else [])
+        if len(weights):
+            x, y = weights @ particles / weights.sum()
+            self.estimate.set_data([x], [y])
+        else:
+            self.estimate.set_data([], [])
 
 
 @functools.cache
@@ -198,13 +219,14 @@ class EpisodeView:
         self.chase = ChaseView(world_mjcf(world, config.scene_path)) if gl else None
         self.heading = None
 
-    def frame(self, positions, attitude, source, signals, t: int, outcome: str | None) -> np.ndarray:
-        """(H, W, 3) uint8 after step ``t`` of the episode whose per-step records these are."""
+    def frame(self, positions, attitude, source, signals, t: int, outcome: str | None, belief=None) -> np.ndarray:
+        """(H, W, 3) uint8 after step ``t`` of the episode whose per-step records these are; ``belief`` as
+        ``MapView.frame``'s."""
         panels = []
         if self.chase is not None:
             self.heading = course_deg(positions, t, self.heading)
             panels.append(self.chase.frame(positions[t], attitude[t], source[t], self.heading))
-        panels.append(self.map.frame(positions, source[t], signals, t, outcome))
+        panels.append(self.map.frame(positions, source[t], signals, t, outcome, belief))
         return np.concatenate(panels, axis=0)
 
     def close(self) -> None:

@@ -18,7 +18,7 @@ import numpy as np
 from tqdm import tqdm
 
 from sourceseek_jax import hostdevices, observation, pairing
-from sourceseek_jax.agents.policy import FunctionPolicy, Policy, what_it_sees
+from sourceseek_jax.agents.policy import FunctionPolicy, Policy, what_it_believes, what_it_sees
 from sourceseek_jax.config import RANGE_FIELDS, EnvConfig
 from sourceseek_jax.env import SourceSeekEnv
 
@@ -35,7 +35,9 @@ def eval_keys(split: str, eval_seed: int, episodes: int) -> jax.Array:
     return jax.random.split(jax.random.fold_in(jax.random.key(eval_seed), SPLITS[split]), episodes)
 
 
-def rollout(env: SourceSeekEnv, policy: Policy, keys: jax.Array, record_path: bool = False):
+def rollout(
+    env: SourceSeekEnv, policy: Policy, keys: jax.Array, record_path: bool = False, record_belief: bool = False
+):
     """Flies one episode in each world (no auto-reset) until all have ended.
 
     Returns:
@@ -45,8 +47,14 @@ def rollout(env: SourceSeekEnv, policy: Policy, keys: jax.Array, record_path: bo
       also, for the reset and every step (T = max_episode_steps + 1),
       ``positions`` (T, worlds, 3) and ``attitude`` (T, worlds, 4, the
       drone's quaternion), ``source`` (T, worlds, 3) and ``signal`` (T,
-      worlds, the reading), all NaN after a world's end.
+      worlds, the reading), all NaN after a world's end; with ``record_belief``
+      too, where the policy says what it believes (``policy.Believes``),
+      ``belief_particles`` (T, worlds, N, 2) and ``belief_weights`` (T,
+      worlds, N): at each step the belief it chose that step's action by
+      (NaN at the last record, after the last step, and after a world's end).
     """
+    if record_belief and not record_path:
+        raise ValueError("rollout: record_belief needs record_path")
     n = keys.shape[0]
     max_steps = env.config.max_episode_steps
     states = jax.vmap(env.reset)(keys)
@@ -68,6 +76,15 @@ def rollout(env: SourceSeekEnv, policy: Policy, keys: jax.Array, record_path: bo
         new_memory = jax.tree.map(keep(done), new_memory, memory)
         return new_states, new_memory, done | stepped.terminated | stepped.truncated
 
+    believed = None
+    if record_belief:
+        believed = jax.eval_shape(jax.vmap(lambda m, s: what_it_believes(policy, m, s)), memory, states)
+
+    def belief_trace(memory, states, done):
+        """What the policy believed when it chose in ``states`` (its ``memory`` after choosing), NaN where done."""
+        seen = jax.vmap(lambda m, s: what_it_believes(policy, m, s))(memory, states)
+        return tuple(jnp.where(per_world(done, x), jnp.nan, x) for x in seen)
+
     start = {"start_distance_m": jnp.linalg.norm(states.start_pos - states.source_pos, axis=-1)}
     if record_path:
 
@@ -78,12 +95,17 @@ def rollout(env: SourceSeekEnv, policy: Policy, keys: jax.Array, record_path: bo
 
         def body(carry, t):
             states, memory, done = carry
-            states, memory, done_next = advance(states, memory, done, t)
-            return (states, memory, done_next), trace(states, done)
+            new_states, memory, done_next = advance(states, memory, done, t)
+            beliefs = () if believed is None else belief_trace(memory, states, done)
+            return (new_states, memory, done_next), (trace(new_states, done), beliefs)
 
         first = trace(states, jnp.zeros(n, bool))
-        (states, _, _), steps = jax.lax.scan(body, (states, memory, jnp.zeros(n, bool)), jnp.arange(max_steps))
+        (states, _, _), (steps, beliefs) = jax.lax.scan(
+            body, (states, memory, jnp.zeros(n, bool)), jnp.arange(max_steps)
+        )
         recorded = [jnp.concatenate([a[None], b], axis=0) for a, b in zip(first, steps, strict=True)]
+        # The belief each step chose by, and none after the last step (the records' last row).
+        beliefs = [jnp.concatenate([b, jnp.full_like(b[:1], jnp.nan)], axis=0) for b in beliefs]
     else:
 
         def cond(carry):
@@ -110,6 +132,8 @@ def rollout(env: SourceSeekEnv, policy: Policy, keys: jax.Array, record_path: bo
     out.update({f"conditions/{k}": getattr(states.conditions, k) for k in RANGE_FIELDS})
     if record_path:
         out.update(zip(("positions", "attitude", "source", "signal"), recorded, strict=True))
+        if beliefs:
+            out.update(zip(("belief_particles", "belief_weights"), beliefs, strict=True))
     return out
 
 
@@ -205,9 +229,11 @@ def fly_all(
     keys: jax.Array,
     record_path: bool = False,
     compiler_options: dict | None = None,
+    record_belief: bool = False,
     progress: str | None = None,
 ) -> dict:
-    """``rollout`` of every policy in the worlds of ``keys``, fetched to the host, by name.
+    """``rollout`` of every policy in the worlds of ``keys``, fetched to the host, by name (``record_path``
+    and ``record_belief`` as ``rollout``'s; the beliefs padded to the most particles any policy keeps).
 
     With ``progress`` (its label), a progress bar on stderr counts the policies
     flown; the first one waits for the compile.
@@ -223,7 +249,7 @@ def fly_all(
     options = hostdevices.compiler_options() if compiler_options is None else compiler_options
 
     def fly(keys, index):
-        return rollout(env, _switched([policies[n] for n in names], index), keys, record_path)
+        return rollout(env, _switched([policies[n] for n in names], index), keys, record_path, record_belief)
 
     run = jax.jit(fly, compiler_options=options or None)
     out = {}
@@ -248,4 +274,24 @@ def _switched(policies: list[Policy], index: jax.Array) -> FunctionPolicy:
     def act(memories, state, key):
         return jax.lax.switch(index, [branch(i, p) for i, p in enumerate(policies)], memories, state, key)
 
-    return FunctionPolicy(init=lambda key: tuple(p.init(key) for p in policies), act=act, privileged=True)
+    def believes(memories, state):
+        """``policies[index]``'s belief, its particles padded to the most any of them keeps (NaN, weight 0);
+        NaN for one that says none; None where none does."""
+        views = [what_it_believes(p, memories[i], state) for i, p in enumerate(policies)]
+        count = max((v[1].shape[0] for v in views if v is not None), default=0)
+        if not count:
+            return None
+
+        def padded(view):
+            if view is None:
+                return jnp.full((count, 2), jnp.nan), jnp.zeros(count)
+            particles, weights = view
+            pad = count - weights.shape[0]
+            return jnp.pad(particles, ((0, pad), (0, 0)), constant_values=jnp.nan), jnp.pad(weights, (0, pad))
+
+        stacked = [jnp.stack(x) for x in zip(*(padded(v) for v in views), strict=True)]
+        return tuple(x[index] for x in stacked)
+
+    return FunctionPolicy(
+        init=lambda key: tuple(p.init(key) for p in policies), act=act, privileged=True, believes=believes
+    )

@@ -5,7 +5,11 @@
 first) with each policy of ``--policy`` and writes one video of them, one
 episode after another, each policy in its own column: MuJoCo's own picture
 from a camera following the drone above a map of the arena from above with
-the path so far, the heat reading over time and the outcome.  Without an
+the path so far, what the policy believes (the particles and the estimate of
+the filter it flies by: the particle filter searcher's and the planner's own,
+the drone's onboard filter for the agent and ``belief``; a policy of one's
+own shows its belief by giving ``believes``, ``agents/policy.py``), the heat
+reading over time and the outcome.  Without an
 OpenGL context it says so and draws the maps alone.  A world has
 1 + (the longest of its episodes' steps) frames; a policy whose episode
 ended holds its last frame.  ``--viewer world.xml`` also writes the first
@@ -87,14 +91,24 @@ def world_frames(env_config, world, traces: dict, gl: bool) -> list[np.ndarray]:
             for name, tr in traces.items():
                 tt = min(t, steps[name])
                 outcome = _OUTCOMES[int(tr["outcome"])] if tt == steps[name] else None
+                belief = _belief_at(tr, tt)
                 columns.append(
-                    views[name].frame(tr["positions"], tr["attitude"], tr["source"], tr["signal"], tt, outcome)
+                    views[name].frame(tr["positions"], tr["attitude"], tr["source"], tr["signal"], tt, outcome, belief)
                 )
             frames.append(np.concatenate(columns, axis=1))
     finally:
         for view in views.values():
             view.close()
     return frames
+
+
+def _belief_at(trace: dict, t: int):
+    """The belief to draw at record ``t`` of one world's ``trace``: the one its step ``t`` chose by, or after
+    the episode's last step the one that chose it; None where the policy says none."""
+    if "belief_particles" not in trace:
+        return None
+    t = min(t, int(trace["steps"]) - 1)
+    return trace["belief_particles"][t], trace["belief_weights"][t]
 
 
 def build_parser(prog: str = "python -m sourceseek_jax.render"):
@@ -140,7 +154,8 @@ def _render(args, run, env_config, wanted: list[str]) -> int:
     env = SourceSeekEnv(env_config, task)
     keys = eval_keys(args.split, args.eval_seed, args.episodes)
     worlds = jax.device_get(jax.jit(jax.vmap(env.reset))(keys))
-    traces = fly_all(env, policies, keys, record_path=True, progress=None if args.no_progress else "flying")
+    progress = None if args.no_progress else "flying"
+    traces = fly_all(env, policies, keys, record_path=True, progress=progress, record_belief=True)
 
     def world(k):
         return jax.tree.map(lambda x: x[k], worlds)

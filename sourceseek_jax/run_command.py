@@ -117,7 +117,9 @@ def custom_policy(spec: str, config: EnvConfig, task: EnvConfig | None = None, f
             f"{flag} {spec} returned {type(policy).__name__}, not a policy with init(key) and "
             "act(memory, observation, key) (sourceseek_jax.agents.policy)"
         )
-    return FunctionPolicy(policy.init, policy.act, bool(getattr(policy, "privileged", False)))
+    return FunctionPolicy(
+        policy.init, policy.act, bool(getattr(policy, "privileged", False)), getattr(policy, "believes", None)
+    )
 
 
 def searchers(config: EnvConfig, task: EnvConfig, wanted: list[str]) -> dict[str, Policy]:

@@ -253,6 +253,17 @@ def test_a_policy_of_ones_own_flies_paired_on_the_same_worlds_and_from_python_to
     assert from_python == pytest.approx(-from_the_command)  # the same pair, the other way round
 
 
+def test_a_policy_of_ones_own_keeps_what_it_says_it_believes():
+    # render draws a policy's belief through its ``believes``; a MODULE:FACTORY policy keeps it.
+    from sourceseek_jax import run_command
+    from sourceseek_jax.agents.baselines import particle_belief
+    from sourceseek_jax.config import EnvConfig
+
+    own = lambda name: run_command.custom_policy(f"tests.test_evaluate:{name}", EnvConfig(num_trees=0))  # noqa: E731
+    assert own("toward_the_filter_estimate").believes is particle_belief
+    assert own("straight_ahead").believes is None
+
+
 def test_a_run_without_checkpoints_is_one_line_and_exit_2(tmp_path, capsys):
     from sourceseek_jax import evaluate
 

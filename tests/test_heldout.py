@@ -180,3 +180,47 @@ def test_the_splits_and_training_use_disjoint_worlds():
         assert done.sum() > 64  # plenty of auto-resets were checked
         used = np.concatenate([keys[done], np.asarray(jax.random.key_data(jax.random.split(k_env, 64)))])
         assert not evaluation & {tuple(k) for k in used}
+
+
+@pytest.mark.float_sensitive
+def test_the_recorded_belief_is_the_one_each_step_chose_by():
+    # The particle filter keeps its own particles (in the frame it dead-reckons, put about the drone's place in
+    # the world); `belief` reads the onboard filter, the env state's.  One compiled rollout flies both, the
+    # oracle (which says no belief) beside them, so the records pad to the most particles any of them keeps.
+    cfg = EnvConfig(max_episode_steps=12, belief_particles=64)
+    env = SourceSeekEnv(cfg)
+    policies = baseline_policies(cfg)
+    keys = eval_keys("val", 0, 3)
+    flown = fly_all(env, {n: policies[n] for n in ("oracle", "belief", "particle_filter")}, keys, True, None, True)
+    filter_rec, onboard_rec = flown["particle_filter"], flown["belief"]
+    assert filter_rec["belief_particles"].shape == (13, 3, 512, 2)
+    assert np.all(np.isnan(flown["oracle"]["belief_particles"])) and not np.any(flown["oracle"]["belief_weights"] > 0)
+
+    # The first step chose by the belief of the first reading: the onboard filter's at reset ...
+    starts = jax.device_get(jax.vmap(env.reset)(keys))
+    first = onboard_rec["belief_particles"][0]
+    np.testing.assert_allclose(first[:, :64], starts.belief.particles, atol=1e-4)  # compiled apart: float noise
+    assert np.all(np.isnan(first[:, 64:])) and not np.any(onboard_rec["belief_weights"][0][:, 64:])
+    np.testing.assert_allclose(onboard_rec["belief_weights"][0][:, :64].sum(-1), 1.0, rtol=1e-5)
+    # ... and the particle filter's after it read that reading, with the keys rollout gives it.
+    pf = policies["particle_filter"]
+    memory = jax.vmap(pf.init)(jax.vmap(lambda k: jax.random.fold_in(k, 2))(keys))
+    act_keys = jax.vmap(lambda k: jax.random.fold_in(jax.random.fold_in(k, 1), 0))(keys)
+    _, memory = jax.vmap(pf.act)(memory, starts.obs, act_keys)
+    mine = jax.device_get(memory)
+    np.testing.assert_allclose(
+        filter_rec["belief_particles"][0], mine.belief.particles + starts.data.qpos[:, None, :2], atol=1e-4
+    )  # dead reckoning starts at 0: its frame's origin is the start
+    np.testing.assert_allclose(filter_rec["belief_weights"][0], np.exp(mine.belief.log_weights), rtol=1e-5)
+
+    # Nothing after a world's last step.
+    for rec in (filter_rec, onboard_rec):
+        for k, steps in enumerate(rec["steps"]):
+            np.testing.assert_allclose(rec["belief_weights"][:steps, k].sum(-1), 1.0, rtol=1e-4)
+            assert np.all(np.isnan(rec["belief_particles"][steps:, k]))
+
+
+def test_recording_beliefs_needs_the_path():
+    cfg = EnvConfig(max_episode_steps=4)
+    with pytest.raises(ValueError, match="record_belief needs record_path"):
+        rollout(SourceSeekEnv(cfg), baseline_policies(cfg)["oracle"], eval_keys("val", 0, 1), record_belief=True)

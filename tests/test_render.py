@@ -124,3 +124,30 @@ def test_bad_render_input_is_one_line_and_exit_2(tiny_run, extra, needle, capsys
 def test_an_unknown_run_is_one_line_and_exit_2(tmp_path, capsys):
     assert render.main(["--run", str(tmp_path / "nothing")]) == 2
     assert "no checkpoints" in the_error_line(capsys, "render")
+
+
+def _green(picture) -> np.ndarray:
+    """Where the picture has the belief's colours (green, not the trunks' brown or the background)."""
+    r, g, b = (picture[..., i].astype(int) for i in range(3))
+    return (g > r + 30) & (g > b + 30)
+
+
+def test_the_map_draws_the_belief_where_it_is_given(env, reset):
+    state = jax.device_get(reset(jax.random.key(4)))
+    view = frames.MapView(env.config, state.forest, float(state.conditions.arena_size_m), "pf", 4)
+    positions = np.zeros((5, 3))
+    signals = np.ones(5)
+    source = np.asarray(state.source_pos)
+    bare = view.frame(positions, source, signals, 2, None)
+    # Particles in one corner of the arena, and padding (NaN, weight 0) that draws nothing.
+    corner = 0.3 * float(state.conditions.arena_size_m)
+    cloud = np.full((50, 2), corner) + np.random.default_rng(0).normal(0, 1, (50, 2))
+    particles = np.concatenate([cloud, np.full((14, 2), np.nan)])
+    weights = np.concatenate([np.full(50, 1 / 50), np.zeros(14)])
+    drawn = view.frame(positions, source, signals, 2, None, (particles, weights))
+    assert not _green(bare).any() and _green(drawn).sum() > 50
+    # Drawn where they are: the picture's upper right quarter (x and y both positive).
+    height, width = drawn.shape[:2]
+    ys, xs = np.nonzero(_green(drawn))
+    assert np.all(xs > width / 2) and np.all(ys < height / 2)
+    assert not _green(view.frame(positions, source, signals, 2, None, None)).any()  # gone again without one

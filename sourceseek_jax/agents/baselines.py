@@ -13,7 +13,7 @@ from flax import struct
 from sourceseek_jax import belief as belief_lib
 from sourceseek_jax import guide, observation, steering
 from sourceseek_jax.actions import HORIZONTAL, NUM_ACTIONS
-from sourceseek_jax.agents.policy import FunctionPolicy, memoryless
+from sourceseek_jax.agents.policy import FunctionPolicy, memoryless, onboard_belief
 from sourceseek_jax.config import EnvConfig, spawn_bound
 from sourceseek_jax.sensing import horizontal_range, signal_range
 
@@ -285,6 +285,13 @@ class ParticleMemory:
     heading: jax.Array  # () int32 first heading of the exploration (slot in HORIZONTAL)
 
 
+def particle_belief(memory: ParticleMemory, state) -> tuple[jax.Array, jax.Array]:
+    """The particle filter searcher's belief in the world's frame (``policy.Believes``, for pictures): its
+    particles, kept in the frame of its own ``pos``, placed about where the drone is in the world ``state``."""
+    offset = state.data.qpos[:2] - memory.pos
+    return memory.belief.particles + offset, jnp.exp(memory.belief.log_weights)
+
+
 def particle_filter_policy(
     config: EnvConfig,
     num_particles: int = 512,
@@ -338,7 +345,7 @@ def particle_filter_policy(
         slot = jnp.where(belief.count > 2 * explore_steps, toward, explore)
         return horizontal[slot].astype(jnp.int32), new
 
-    return FunctionPolicy(init=init, act=act)
+    return FunctionPolicy(init=init, act=act, believes=particle_belief)
 
 
 def belief_policy(config: EnvConfig) -> FunctionPolicy:
@@ -356,7 +363,7 @@ def belief_policy(config: EnvConfig) -> FunctionPolicy:
     """
     if not config.belief_particles:
         raise ValueError("belief_policy reads the belief observation terms: belief_particles must be > 0")
-    return memoryless(lambda obs, key: guide.actions(config, obs))
+    return memoryless(lambda obs, key: guide.actions(config, obs), believes=onboard_belief)
 
 
 def oracle_policy(config: EnvConfig) -> FunctionPolicy:

@@ -306,4 +306,4 @@ def planner_policy(
         planning = (memory.belief.count > 2 * explore_steps) & jnp.all(free)
         return jnp.where(planning, horizontal[slot], base_action).astype(jnp.int32), memory
 
-    return FunctionPolicy(init=base.init, act=act)
+    return FunctionPolicy(init=base.init, act=act, believes=base.believes)

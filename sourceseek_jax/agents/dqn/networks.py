@@ -22,7 +22,7 @@ import jax.numpy as jnp
 
 from sourceseek_jax import guide, observation
 from sourceseek_jax.actions import NUM_ACTIONS
-from sourceseek_jax.agents.policy import FunctionPolicy, memoryless
+from sourceseek_jax.agents.policy import FunctionPolicy, memoryless, onboard_belief
 from sourceseek_jax.config import NETWORKS, Config, EnvConfig
 
 
@@ -313,7 +313,8 @@ def make_policy(
 ) -> FunctionPolicy:
     """The greedy agent as a policy: the action of the largest Q-value, with ``guide_bonus`` on the guide's
     action (``guide_actions(obs)``, ``preferences``; ``TrainConfig.guide_bonus``).  A network with memory
-    keeps it in the policy's memory, from ``initial_memory`` at each episode's start."""
+    keeps it in the policy's memory, from ``initial_memory`` at each episode's start.  What it believes
+    (for pictures) is the drone's onboard filter, whose terms it reads."""
 
     def act(memory, obs, key):
         q, memory = q_step(network, params, obs, memory)
@@ -321,5 +322,5 @@ def make_policy(
         return jnp.argmax(preferences(q, heading, guide_bonus)).astype(jnp.int32), memory
 
     if not has_memory(network):
-        return memoryless(lambda obs, key: act((), obs, key)[0])
-    return FunctionPolicy(init=lambda key: initial_memory(network), act=act)
+        return memoryless(lambda obs, key: act((), obs, key)[0], believes=onboard_belief)
+    return FunctionPolicy(init=lambda key: initial_memory(network), act=act, believes=onboard_belief)
