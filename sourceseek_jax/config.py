@@ -425,6 +425,20 @@ class LearnerPart:
 
     gamma: float = param(0.99, "discount", within(0, 1))
     n_step: int = param(3, "return length n of the TD target", within(1, 32))
+    td_lambda: float = param(
+        0.0,
+        "lambda of Peng's Q(lambda) target in place of the n-step one (PQN's lambda-returns, Gallici et al. 2024): "
+        "each replayed step's target mixes its one-step bootstrap with the next step's lambda-return, back from "
+        "the end of a run of lambda_steps consecutive steps of one world (losses.lambda_returns); 0 is off; the "
+        "mlp network only",
+        within(0, 1),
+    )
+    lambda_steps: int = param(
+        16,
+        "td_lambda: consecutive steps of one world in each replayed run, each learned from; an update learns "
+        "from batch_size / lambda_steps runs (at least one)",
+        within(1, 256),
+    )
     double_dqn: bool = param(True, "pick the bootstrap action with the online network")
     loss: str = param("huber", "TD loss: huber or mse", one_of("huber", "mse"))
     huber_delta: float = param(1.0, "Huber loss threshold", above(0))
@@ -591,6 +605,14 @@ class Config:
         if self.train.demo_filter > 0 and not (self.train.demo_weight > 0 and self.train.network == "mlp"):
             value = self.train.demo_filter
             raise ValueError(f"demo_filter needs demo_weight > 0 and the mlp network, got {value!r}")
+        if self.train.td_lambda > 0 and self.train.network != "mlp":
+            raise ValueError(f"td_lambda needs the mlp network, got {self.train.td_lambda!r}")
+        if self.train.td_lambda > 0 and self.replay_rows < self.train.lambda_steps + 2:
+            need = (self.train.lambda_steps + 2) * self.env.num_envs
+            raise ValueError(
+                f"replay_capacity must be >= (lambda_steps + 2) * num_envs = {need} with td_lambda, "
+                f"got {self.train.replay_capacity!r}"
+            )
         if self.train.target_success > 0 and not self.train.eval_every_epochs:
             target = self.train.target_success
             raise ValueError(f"target_success must be 0 without validation (eval_every_epochs=0), got {target!r}")

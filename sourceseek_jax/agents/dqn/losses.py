@@ -49,6 +49,39 @@ def td_targets(
     return reward + discount * bootstrap
 
 
+def lambda_returns(
+    reward: jax.Array, terminated: jax.Array, last: jax.Array, values: jax.Array, gamma: float, lam: float
+) -> jax.Array:
+    """Peng's Q(lambda) targets of a run of consecutive steps of one world each (PQN's lambda-returns,
+    computed back from the run's end).
+
+    Args:
+      reward, terminated, last: (L, ...) the learned steps' learning rewards and flags (``last``: an episode
+        ended with this step, and the next row begins another).
+      values: (L + 1, ...) the bootstrap value of each row's observation (the L learned rows and the row
+        after them).
+      gamma, lam: discount and lambda.
+
+    Returns:
+      (L, ...) targets: ``G_t = r_t`` where step ``t`` ended its episode in a terminal state, else ``r_t +
+      gamma ((1 - lam) values[t + 1] + lam G_{t + 1})``, where ``G_L`` and the return of a truncated step
+      (whose successor is not stored) are their row's value.  A truncated step's own target means nothing:
+      the loss gives it weight 0.  lam 0 is the one-step target and lam 1 the discounted return to the run's
+      end, bootstrapped there.
+    """
+    values = jnp.asarray(values)
+    truncated = jnp.logical_and(last, jnp.logical_not(terminated))
+
+    def back(following, step):  # following: the return the next row passes back
+        r, term, trunc, value_here, value_next = step
+        g = jnp.where(term, r, r + gamma * ((1 - lam) * value_next + lam * following))
+        return jnp.where(trunc, value_here, g), g
+
+    steps = (jnp.asarray(reward), jnp.asarray(terminated), truncated, values[:-1], values[1:])
+    _, targets = jax.lax.scan(back, values[-1], steps, reverse=True)
+    return targets
+
+
 def advantage_learning(target: jax.Array, q_target_here: jax.Array, action: jax.Array, alpha: float) -> jax.Array:
     """The advantage-learning target (Bellemare et al. 2016, "Increasing the action gap"): ``target`` (...)
     less ``alpha`` times how far the target network's value of the taken ``action`` (...) lies below its best
@@ -151,6 +184,67 @@ def make_loss(cfg: TrainConfig, network, guide_actions: Callable | None = None) 
         if cfg.demo_filter:
             total = total + _critic_td_loss(cfg, critic, next_critic_target, next_critic_online, batch, guide_actions)
         return total + _demo_term(cfg, q, batch.obs, batch.weight, guide_actions, critic), jnp.mean(q_taken)
+
+    return loss
+
+
+def make_lambda_loss(cfg: TrainConfig, network, guide_actions: Callable | None = None) -> Callable:
+    """``loss(params, target_params, runs) -> (loss, mean Q of the actions taken)`` with Peng's Q(lambda)
+    targets (``cfg.td_lambda``; ``lambda_returns``) in place of the n-step ones, for the mlp network.
+
+    Each run (``replay.Sequences`` of ``cfg.lambda_steps + 1`` rows of one world) is learned from at its
+    first ``lambda_steps`` rows; the last is only bootstrapped from.  Each row's bootstrap value is the
+    target network's at the action the online network picks (Double DQN; with ``cfg.guide_bonus`` on the
+    guide's heading, as acting picks).  A truncated step (its successor is not stored) does not count, nor
+    does a run rejection failed to replace.  ``cfg.action_gap``, ``cfg.demo_weight`` and ``cfg.demo_filter``
+    act on the learned rows as in ``make_loss``; the critic's targets are lambda-returns of its own values,
+    its bootstrap action picked with ``demo_filter`` on the guide's heading.
+    """
+    _check_guide(cfg, guide_actions, "make_lambda_loss")
+    if cfg.demo_filter and not cfg.demo_weight:
+        raise ValueError("make_lambda_loss: demo_filter needs demo_weight > 0")
+    learn = cfg.lambda_steps
+
+    def values(params, obs):  # (the Q-values, the critic's or None), obs (S, B, D) -> (S, B, A)
+        flat = obs.reshape(-1, obs.shape[-1])
+        q, critic = network.apply(params, flat, True) if cfg.demo_filter else (network.apply(params, flat), None)
+        shaped = lambda x: None if x is None else x.reshape(*obs.shape[:-1], x.shape[-1])  # noqa: E731
+        return shaped(q), shaped(critic)
+
+    def bootstrap(online, target, bonus):  # (S, B, A) each -> (S, B): the target's value at the online pick
+        picking = jax.lax.stop_gradient(online) if bonus is None else jax.lax.stop_gradient(online) + bonus
+        return _taken(target, jnp.argmax(picking, axis=-1))
+
+    def loss(params, target_params, runs: replay_lib.Sequences):
+        obs = jnp.swapaxes(runs.obs, 0, 1)  # time-major (L + 1, B, D)
+        step = lambda x: jnp.swapaxes(x, 0, 1)[:learn]  # noqa: E731  (B, L + 1) -> the learned rows (L, B)
+        reward, terminated, last, action = step(runs.reward), step(runs.terminated), step(runs.last), step(runs.action)
+        q, critic = values(params, obs)
+        q_target, critic_target = values(target_params, obs)
+        heading = guide_actions(obs) if (cfg.guide_bonus or cfg.demo_weight) else None
+        bonus = guide.bonus(heading, cfg.guide_bonus) if cfg.guide_bonus else None
+        online = q if cfg.double_dqn else q_target
+        target = lambda_returns(reward, terminated, last, bootstrap(online, q_target, bonus), cfg.gamma, cfg.td_lambda)
+        if cfg.action_gap:
+            target = advantage_learning(target, q_target[:learn], action, cfg.action_gap)
+        target = jax.lax.stop_gradient(target)
+        weight = jnp.where(last & ~terminated, 0.0, runs.weight[None, :])  # (L, B)
+        q_taken = _taken(q[:learn], action)
+        flat = lambda x: x.reshape(-1, *x.shape[2:])  # noqa: E731  (L, B, ...) -> (L B, ...)
+        total = _weighted_loss(cfg, flat(q_taken - target), flat(weight))
+        learned_critic = None
+        if cfg.demo_filter:
+            critic_online = critic if cfg.double_dqn else critic_target
+            critic_bonus = guide.bonus(heading, cfg.demo_filter)
+            critic_goal = lambda_returns(
+                reward, terminated, last, bootstrap(critic_online, critic_target, critic_bonus), cfg.gamma,
+                cfg.td_lambda,
+            )  # fmt: skip
+            err = _taken(critic[:learn], action) - jax.lax.stop_gradient(critic_goal)
+            total = total + _weighted_loss(cfg, flat(err), flat(weight))
+            learned_critic = flat(critic[:learn])
+        demo = _demo_term(cfg, flat(q[:learn]), flat(obs[:learn]), flat(weight), guide_actions, learned_critic)
+        return total + demo, jnp.mean(q_taken)
 
     return loss
 

@@ -25,7 +25,7 @@ from sourceseek_jax import replay as replay_lib
 from sourceseek_jax import reward as reward_lib
 from sourceseek_jax import sharding as sharding_lib
 from sourceseek_jax.actions import NUM_ACTIONS
-from sourceseek_jax.agents.dqn.losses import make_loss, make_sequence_loss
+from sourceseek_jax.agents.dqn.losses import make_lambda_loss, make_loss, make_sequence_loss
 from sourceseek_jax.agents.dqn.networks import (
     Network,
     RecurrentNetwork,
@@ -142,9 +142,13 @@ def make_update_step(
     guide_actions: Callable | None = None,
 ) -> Callable:
     """``update(train_state, batch) -> (train_state, metrics)``: one gradient step (``guide_actions`` for
-    the guide bonus's bootstrap action): of ``losses.make_loss`` on transitions, or for a network with memory
-    of ``losses.make_sequence_loss`` on sequences."""
-    loss_fn = (make_sequence_loss if has_memory(network) else make_loss)(cfg, network, guide_actions)
+    the guide bonus's bootstrap action): of ``losses.make_loss`` on transitions, with ``td_lambda`` of
+    ``losses.make_lambda_loss`` on runs, or for a network with memory of ``losses.make_sequence_loss`` on
+    sequences."""
+    if has_memory(network):
+        loss_fn = make_sequence_loss(cfg, network, guide_actions)
+    else:
+        loss_fn = (make_lambda_loss if cfg.td_lambda else make_loss)(cfg, network, guide_actions)
 
     def update(state: TrainState, batch: replay_lib.Batch):
         (loss, q_mean), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params, state.target_params, batch)
@@ -165,24 +169,34 @@ def make_update_step(
 METRIC_SUMS = ("episodes", "return_sum", "successes", "collisions", "nonfinite")
 
 
+def learns_from_runs(config: Config, network: Network | RecurrentNetwork) -> bool:
+    """Whether an update learns from runs of consecutive rows of one world (``replay.sample_sequences``):
+    a network with memory's, or the lambda-returns' (``td_lambda``); else from n-step transitions."""
+    return has_memory(network) or config.train.td_lambda > 0
+
+
 def draws_per_update(config: Config, network: Network | RecurrentNetwork) -> tuple[int, str]:
     """What one update draws from the replay, and its name in the config: ``batch_size`` transitions, or for
-    a network with memory ``batch_size / sequence_length`` sequences (at least one)."""
+    a network with memory ``batch_size / sequence_length`` sequences, with ``td_lambda`` ``batch_size /
+    lambda_steps`` runs (at least one)."""
     cfg = config.train
     if has_memory(network):
         return max(1, cfg.batch_size // cfg.sequence_length), "batch_size / sequence_length"
+    if cfg.td_lambda:
+        return max(1, cfg.batch_size // cfg.lambda_steps), "batch_size / lambda_steps"
     return cfg.batch_size, "batch_size"
 
 
 def replay_draw(config: Config, network: Network | RecurrentNetwork, sample: Callable | None = None) -> Callable:
     """``draw(replay, key)``: what one update learns from, drawn with ``sample`` (``sharding.sampler``'s, default
     the single-device one): ``batch_size`` n-step transitions, or for a network with memory ``batch_size /
-    sequence_length`` sequences (at least one) of ``burn_in + sequence_length + n_step`` rows."""
+    sequence_length`` sequences (at least one) of ``burn_in + sequence_length + n_step`` rows, with
+    ``td_lambda`` ``batch_size / lambda_steps`` runs of ``lambda_steps + 1`` rows."""
     cfg = config.train
     count, _ = draws_per_update(config, network)
-    if has_memory(network):
+    if learns_from_runs(config, network):
         sample = sample or replay_lib.sample_sequences
-        length = cfg.burn_in + cfg.sequence_length + cfg.n_step
+        length = cfg.burn_in + cfg.sequence_length + cfg.n_step if has_memory(network) else cfg.lambda_steps + 1
         return lambda replay, key: sample(replay, key, count, length)
     sample = sample or replay_lib.sample
     return lambda replay, key: sample(replay, key, count, cfg.n_step, cfg.gamma)
@@ -334,7 +348,8 @@ def make_train(config: Config, mesh: Mesh | None = None) -> Trainer:
     optimizer = make_optimizer(config.train)
     if mesh is not None:
         sharding_lib.check_divisible(mesh, config.env.num_envs, *draws_per_update(config, network))
-    iteration = make_iteration(config, vec, network, optimizer, sharding_lib.sampler(mesh, has_memory(network)))
+    sample = sharding_lib.sampler(mesh, learns_from_runs(config, network))
+    iteration = make_iteration(config, vec, network, optimizer, sample)
     cfg = config.train
 
     def init_one(key: jax.Array) -> Carry:
