@@ -253,7 +253,7 @@ def choose(steps: jax.Array, base_slot: jax.Array, free: jax.Array, margin: floa
 def planner_policy(
     config: EnvConfig,
     task: EnvConfig | None = None,
-    truths: int = 16,
+    truths: int = 32,
     horizon: int = 20,
     rollout_particles: int = 64,
     num_particles: int = 512,
