@@ -76,14 +76,11 @@ def rollout(
         new_memory = jax.tree.map(keep(done), new_memory, memory)
         return new_states, new_memory, done | stepped.terminated | stepped.truncated
 
-    believed = None
-    if record_belief:
-        believed = jax.eval_shape(jax.vmap(lambda m, s: what_it_believes(policy, m, s)), memory, states)
-
     def belief_trace(memory, states, done):
-        """What the policy believed when it chose in ``states`` (its ``memory`` after choosing), NaN where done."""
+        """What the policy believed when it chose in ``states`` (its ``memory`` after choosing), NaN where done;
+        () where it says nothing."""
         seen = jax.vmap(lambda m, s: what_it_believes(policy, m, s))(memory, states)
-        return tuple(jnp.where(per_world(done, x), jnp.nan, x) for x in seen)
+        return () if seen is None else tuple(jnp.where(per_world(done, x), jnp.nan, x) for x in seen)
 
     start = {"start_distance_m": jnp.linalg.norm(states.start_pos - states.source_pos, axis=-1)}
     if record_path:
@@ -96,7 +93,7 @@ def rollout(
         def body(carry, t):
             states, memory, done = carry
             new_states, memory, done_next = advance(states, memory, done, t)
-            beliefs = () if believed is None else belief_trace(memory, states, done)
+            beliefs = belief_trace(memory, states, done) if record_belief else ()
             return (new_states, memory, done_next), (trace(new_states, done), beliefs)
 
         first = trace(states, jnp.zeros(n, bool))
@@ -229,8 +226,8 @@ def fly_all(
     keys: jax.Array,
     record_path: bool = False,
     compiler_options: dict | None = None,
-    record_belief: bool = False,
     progress: str | None = None,
+    record_belief: bool = False,
 ) -> dict:
     """``rollout`` of every policy in the worlds of ``keys``, fetched to the host, by name (``record_path``
     and ``record_belief`` as ``rollout``'s; the beliefs padded to the most particles any policy keeps).

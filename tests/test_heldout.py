@@ -191,7 +191,8 @@ def test_the_recorded_belief_is_the_one_each_step_chose_by():
     env = SourceSeekEnv(cfg)
     policies = baseline_policies(cfg)
     keys = eval_keys("val", 0, 3)
-    flown = fly_all(env, {n: policies[n] for n in ("oracle", "belief", "particle_filter")}, keys, True, None, True)
+    chosen = {n: policies[n] for n in ("oracle", "belief", "particle_filter")}
+    flown = fly_all(env, chosen, keys, record_path=True, record_belief=True)
     filter_rec, onboard_rec = flown["particle_filter"], flown["belief"]
     assert filter_rec["belief_particles"].shape == (13, 3, 512, 2)
     assert np.all(np.isnan(flown["oracle"]["belief_particles"])) and not np.any(flown["oracle"]["belief_weights"] > 0)
@@ -220,7 +221,10 @@ def test_the_recorded_belief_is_the_one_each_step_chose_by():
             assert np.all(np.isnan(rec["belief_particles"][steps:, k]))
 
 
-def test_recording_beliefs_needs_the_path():
+def test_a_policy_that_says_no_belief_records_none_and_beliefs_need_the_path():
     cfg = EnvConfig(max_episode_steps=4)
+    env, oracle, keys = SourceSeekEnv(cfg), baseline_policies(cfg)["oracle"], eval_keys("val", 0, 2)
+    flown = fly_all(env, {"oracle": oracle}, keys, record_path=True, record_belief=True)["oracle"]
+    assert "positions" in flown and "belief_particles" not in flown
     with pytest.raises(ValueError, match="record_belief needs record_path"):
-        rollout(SourceSeekEnv(cfg), baseline_policies(cfg)["oracle"], eval_keys("val", 0, 1), record_belief=True)
+        rollout(env, oracle, keys, record_belief=True)
