@@ -41,12 +41,18 @@ def td_targets(
     Returns:
       (B,) targets.
     """
-    picking = next_q_online if double_dqn else next_q_target
-    if next_bonus is not None:
-        picking = picking + next_bonus
-    best = jnp.argmax(picking, axis=-1)
-    bootstrap = _taken(next_q_target, best)
-    return reward + discount * bootstrap
+    return reward + discount * bootstrap_values(next_q_target, next_q_online, double_dqn, next_bonus)
+
+
+def bootstrap_values(
+    q_target: jax.Array, q_online: jax.Array, double_dqn: bool, bonus: jax.Array | None = None
+) -> jax.Array:
+    """(...) the target network's values ``q_target`` (..., A) at the action picked by the online network's
+    ``q_online`` (Double DQN) or by the target's own, with ``bonus`` (..., A) on the picking values only."""
+    picking = q_online if double_dqn else q_target
+    if bonus is not None:
+        picking = picking + bonus
+    return _taken(q_target, jnp.argmax(picking, axis=-1))
 
 
 def lambda_returns(
@@ -211,10 +217,6 @@ def make_lambda_loss(cfg: TrainConfig, network, guide_actions: Callable | None =
         shaped = lambda x: None if x is None else x.reshape(*obs.shape[:-1], x.shape[-1])  # noqa: E731
         return shaped(q), shaped(critic)
 
-    def bootstrap(online, target, bonus):  # (S, B, A) each -> (S, B): the target's value at the online pick
-        picking = jax.lax.stop_gradient(online) if bonus is None else jax.lax.stop_gradient(online) + bonus
-        return _taken(target, jnp.argmax(picking, axis=-1))
-
     def loss(params, target_params, runs: replay_lib.Sequences):
         obs = jnp.swapaxes(runs.obs, 0, 1)  # time-major (L + 1, B, D)
         step = lambda x: jnp.swapaxes(x, 0, 1)[:learn]  # noqa: E731  (B, L + 1) -> the learned rows (L, B)
@@ -223,8 +225,8 @@ def make_lambda_loss(cfg: TrainConfig, network, guide_actions: Callable | None =
         q_target, critic_target = values(target_params, obs)
         heading = guide_actions(obs) if (cfg.guide_bonus or cfg.demo_weight) else None
         bonus = guide.bonus(heading, cfg.guide_bonus) if cfg.guide_bonus else None
-        online = q if cfg.double_dqn else q_target
-        target = lambda_returns(reward, terminated, last, bootstrap(online, q_target, bonus), cfg.gamma, cfg.td_lambda)
+        values_here = bootstrap_values(q_target, jax.lax.stop_gradient(q), cfg.double_dqn, bonus)
+        target = lambda_returns(reward, terminated, last, values_here, cfg.gamma, cfg.td_lambda)
         if cfg.action_gap:
             target = advantage_learning(target, q_target[:learn], action, cfg.action_gap)
         target = jax.lax.stop_gradient(target)
@@ -234,12 +236,9 @@ def make_lambda_loss(cfg: TrainConfig, network, guide_actions: Callable | None =
         total = _weighted_loss(cfg, flat(q_taken - target), flat(weight))
         learned_critic = None
         if cfg.demo_filter:
-            critic_online = critic if cfg.double_dqn else critic_target
             critic_bonus = guide.bonus(heading, cfg.demo_filter)
-            critic_goal = lambda_returns(
-                reward, terminated, last, bootstrap(critic_online, critic_target, critic_bonus), cfg.gamma,
-                cfg.td_lambda,
-            )  # fmt: skip
+            critic_here = bootstrap_values(critic_target, jax.lax.stop_gradient(critic), cfg.double_dqn, critic_bonus)
+            critic_goal = lambda_returns(reward, terminated, last, critic_here, cfg.gamma, cfg.td_lambda)
             err = _taken(critic[:learn], action) - jax.lax.stop_gradient(critic_goal)
             total = total + _weighted_loss(cfg, flat(err), flat(weight))
             learned_critic = flat(critic[:learn])
