@@ -475,6 +475,13 @@ class LearnerPart:
         "never reads the critic; 0 is off (the guide's heading is always the label); needs demo_weight > 0",
         at_least(0),
     )
+    critics: int = param(
+        1,
+        "demo_filter: how many critics set the labels, an ensemble of networks of their own, each learned by TD "
+        "from its own bootstrap and drawn from its own initial weights; the label reads their mean values; "
+        "more than 1 needs demo_filter > 0",
+        within(1, 8),
+    )
     action_gap: float = param(
         0.0,
         "advantage learning's alpha (Bellemare et al. 2016): the TD target of an action less alpha times "
@@ -605,6 +612,8 @@ class Config:
         if self.train.demo_filter > 0 and not (self.train.demo_weight > 0 and self.train.network == "mlp"):
             value = self.train.demo_filter
             raise ValueError(f"demo_filter needs demo_weight > 0 and the mlp network, got {value!r}")
+        if self.train.critics > 1 and not self.train.demo_filter > 0:
+            raise ValueError(f"critics > 1 needs demo_filter > 0, got {self.train.critics!r}")
         if self.train.td_lambda > 0 and self.train.network != "mlp":
             raise ValueError(f"td_lambda needs the mlp network, got {self.train.td_lambda!r}")
         if self.train.td_lambda > 0 and self.replay_rows < self.train.lambda_steps + 2:

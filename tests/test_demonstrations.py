@@ -127,15 +127,32 @@ def test_the_critic_network_leaves_the_q_values_and_the_greedy_action_alone(smal
     q, critic = jax.jit(critic_net.apply, static_argnums=2)(both, obs, True)
     np.testing.assert_allclose(jax.jit(critic_net.apply)(both, obs), q, rtol=1e-6)
     np.testing.assert_allclose(q, jax.jit(net.apply)(params, obs), rtol=1e-6)
-    assert not np.allclose(critic, q)  # layers of its own
+    assert critic.shape == (16, 1, 7)
+    assert not np.allclose(critic[:, 0], q)  # layers of its own
     with pytest.raises(ValueError, match="with_critic needs a network built with critic=True"):
         net.apply(params, obs, True)
 
 
-def test_the_dqn_loss_with_the_q_filter_adds_the_critics_td_loss_and_the_margin_on_its_labels(small):
+def test_an_ensemble_of_critics_adds_critics_of_their_own_and_keeps_the_first(small):
+    cfg = dataclasses.replace(small[0], env=dataclasses.replace(small[0].env, belief_particles=16))
+    one = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, demo_weight=1.0, demo_filter=0.1))
+    three = dataclasses.replace(one, train=dataclasses.replace(one.train, critics=3))
+    obs = random_batch(cfg.env, 3, weight=jnp.ones(16), discount=jnp.ones(16)).obs
+    nets = [make_network(c) for c in (one, three)]
+    params = [jax.jit(n.init)(jax.random.key(0), obs[:1]) for n in nets]
+    (q1, c1), (q3, c3) = [jax.jit(n.apply, static_argnums=2)(p, obs, True) for n, p in zip(nets, params, strict=True)]
+    assert c3.shape == (16, 3, 7)
+    np.testing.assert_allclose(q3, q1, rtol=1e-6)  # the acting network is the same
+    np.testing.assert_allclose(c3[:, 0], c1[:, 0], rtol=1e-6)  # the first critic is the one critic
+    for i, j in ((0, 1), (0, 2), (1, 2)):  # each drawn from its own initial weights
+        assert not np.allclose(c3[:, i], c3[:, j])
+
+
+@pytest.mark.parametrize("critics", [1, 2])
+def test_the_dqn_loss_with_the_q_filter_adds_the_critics_td_loss_and_the_margin_on_its_labels(small, critics):
     cfg, _, _ = small
     weight, margin, filter_ = 0.7, 0.3, 1.0
-    train = dataclasses.replace(cfg.train, demo_weight=weight, demo_margin=margin, demo_filter=filter_)
+    train = dataclasses.replace(cfg.train, demo_weight=weight, demo_margin=margin, demo_filter=filter_, critics=critics)
     cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, belief_particles=16), train=train)
     net = make_network(cfg)
     batch = random_batch(cfg.env, 11, weight=jnp.ones(16).at[12:].set(0.0), discount=jnp.full(16, 0.97))
@@ -148,15 +165,18 @@ def test_the_dqn_loss_with_the_q_filter_adds_the_critics_td_loss_and_the_margin_
 
     def by_hand(p):
         q, critic = net.apply(p, batch.obs, True)
-        td = make_loss(dataclasses.replace(train, demo_weight=0.0, demo_filter=0.0), net)(p, target_params, batch)[0]
-        # The critic's own Double-DQN target, its bootstrap action picked with the filter on the guide's heading.
+        td_alone = dataclasses.replace(train, demo_weight=0.0, demo_filter=0.0, critics=1)
+        td = make_loss(td_alone, net)(p, target_params, batch)[0]
+        # Each critic's own Double-DQN target, its bootstrap action picked with the filter on the guide's heading.
         _, next_online = net.apply(p, batch.next_obs, True)
         _, next_target = net.apply(target_params, batch.next_obs, True)
-        pick = jnp.argmax(next_online + filter_ * jax.nn.one_hot(next_heading, 7), axis=-1)
-        target = batch.reward + batch.discount * next_target[jnp.arange(16), pick]
-        err = critic[jnp.arange(16), batch.action] - jax.lax.stop_gradient(target)
-        critic_td = jnp.sum(w * optax.huber_loss(err, delta=train.huber_delta)) / jnp.sum(w)
-        c = jax.lax.stop_gradient(critic)
+        critic_td = 0.0
+        for k in range(critics):
+            pick = jnp.argmax(next_online[:, k] + filter_ * jax.nn.one_hot(next_heading, 7), axis=-1)
+            target = batch.reward + batch.discount * next_target[jnp.arange(16), k, pick]
+            err = critic[jnp.arange(16), k, batch.action] - jax.lax.stop_gradient(target)
+            critic_td = critic_td + jnp.sum(w * optax.huber_loss(err, delta=train.huber_delta)) / jnp.sum(w)
+        c = jax.lax.stop_gradient(sum(critic[:, k] for k in range(critics)) / critics)  # the labels read the mean
         labels = jnp.where(jnp.max(c, axis=-1) - c[jnp.arange(16), heading] > filter_, jnp.argmax(c, axis=-1), heading)
         others = jnp.where(jax.nn.one_hot(labels, 7) > 0, -jnp.inf, q)
         hinge = jnp.maximum(0.0, margin - (q[jnp.arange(16), labels] - jnp.max(others, axis=-1)))
@@ -183,3 +203,8 @@ def test_the_q_filter_needs_the_margin_loss_and_the_mlp():
     with pytest.raises(ValueError, match="^demo_filter must be >= 0"):
         TrainConfig(demo_filter=-0.1)
     assert Config(env=env, train=TrainConfig(demo_weight=1.0, demo_filter=0.1)).train.demo_filter == 0.1
+    with pytest.raises(ValueError, match=r"^critics > 1 needs demo_filter > 0, got 2$"):
+        Config(env=env, train=TrainConfig(demo_weight=1.0, critics=2))
+    with pytest.raises(ValueError, match="^critics must be in"):
+        TrainConfig(critics=0)
+    assert Config(env=env, train=TrainConfig(demo_weight=1.0, demo_filter=0.1, critics=2)).train.critics == 2

@@ -97,12 +97,13 @@ def _runs(cfg: Config, seed: int, count: int, length: int) -> replay_lib.Sequenc
     )
 
 
-@pytest.mark.parametrize("critic", [False, True])
-def test_the_lambda_loss_is_the_huber_loss_on_the_lambda_returns(small, critic):
+@pytest.mark.parametrize("critics", [0, 1, 2])
+def test_the_lambda_loss_is_the_huber_loss_on_the_lambda_returns(small, critics):
     cfg, _, _ = small
+    critic = critics > 0
     train = dataclasses.replace(cfg.train, td_lambda=0.8, lambda_steps=5, gamma=0.95)
     if critic:
-        train = dataclasses.replace(train, demo_weight=0.5, demo_margin=0.2, demo_filter=0.3)
+        train = dataclasses.replace(train, demo_weight=0.5, demo_margin=0.2, demo_filter=0.3, critics=critics)
     cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, belief_particles=16), train=train)
     net = make_network(cfg)
     runs = _runs(cfg, 3, 4, 6)
@@ -126,11 +127,14 @@ def test_the_lambda_loss_is_the_huber_loss_on_the_lambda_returns(small, critic):
             per = optax.huber_loss(err, delta=train.huber_delta)
             if critic:
                 heading = guide_actions(obs)
-                cv = ct[jnp.arange(6), jnp.argmax(jax.lax.stop_gradient(c) + 0.3 * jax.nn.one_hot(heading, 7), -1)]
-                cgoal = lambda_returns(runs.reward[b, :5], runs.terminated[b, :5], runs.last[b, :5], cv, 0.95, 0.8)
-                cerr = c[jnp.arange(5), runs.action[b, :5]] - jax.lax.stop_gradient(cgoal)
-                per = per + optax.huber_loss(cerr, delta=train.huber_delta)
-                cs = jax.lax.stop_gradient(c[:5])
+                for k in range(critics):  # each critic's own lambda-returns
+                    ck, ctk = c[:, k], ct[:, k]
+                    pick = jnp.argmax(jax.lax.stop_gradient(ck) + 0.3 * jax.nn.one_hot(heading, 7), -1)
+                    cv = ctk[jnp.arange(6), pick]
+                    cgoal = lambda_returns(runs.reward[b, :5], runs.terminated[b, :5], runs.last[b, :5], cv, 0.95, 0.8)
+                    cerr = ck[jnp.arange(5), runs.action[b, :5]] - jax.lax.stop_gradient(cgoal)
+                    per = per + optax.huber_loss(cerr, delta=train.huber_delta)
+                cs = jax.lax.stop_gradient(jnp.mean(c[:5], axis=1))  # the labels read the critics' mean
                 lead = jnp.max(cs, -1) - cs[jnp.arange(5), heading[:5]]
                 labels = jnp.where(lead > 0.3, jnp.argmax(cs, -1), heading[:5])
                 others = jnp.where(jax.nn.one_hot(labels, 7) > 0, -jnp.inf, q[:5])

@@ -114,16 +114,17 @@ def _weighted_loss(cfg: TrainConfig, err: jax.Array, weight: jax.Array) -> jax.A
 
 
 def _demo_term(
-    cfg: TrainConfig, q: jax.Array, obs: jax.Array, weight: jax.Array, guide_actions, critic_q: jax.Array | None = None
+    cfg: TrainConfig, q: jax.Array, heading: jax.Array | None, weight: jax.Array, critic_q: jax.Array | None = None
 ) -> jax.Array:
     """``cfg.demo_weight`` times the ``weight``-ed mean of the large-margin loss
-    (``demonstrations.margin_loss``) on the guide's action of each observation ``obs``, or with the critic's
-    values ``critic_q`` on the Q-filter's labels (``_filtered_labels``); 0 when off."""
+    (``demonstrations.margin_loss``) on ``heading``, the guide's action of each learned observation, or with
+    the critics' values ``critic_q`` (..., critics, A) on the Q-filter's labels (``_filtered_labels`` of
+    their mean); 0 when off (``heading`` is then None)."""
     if not cfg.demo_weight:
         return jnp.zeros((), q.dtype)
-    labels = guide_actions(obs)
+    labels = heading
     if critic_q is not None:
-        labels = _filtered_labels(cfg, critic_q, labels)
+        labels = _filtered_labels(cfg, jnp.mean(critic_q, axis=-2), labels)
     per_sample = demonstrations.margin_loss(q, labels, cfg.demo_margin)
     return cfg.demo_weight * _weighted_mean(per_sample, weight)
 
@@ -136,14 +137,16 @@ def _filtered_labels(cfg: TrainConfig, critic_q: jax.Array, guide_heading: jax.A
 
 
 def _critic_td_loss(cfg: TrainConfig, critic, next_critic_target, next_critic_online, batch, guide_actions):
-    """The critic's TD loss: ``make_loss``'s TD target on the critic's own values, its bootstrap
-    action picked with ``cfg.demo_filter`` on the guide's heading, as the labels it sets pick (the policy
-    the agent's network learns to fly)."""
+    """The critics' TD loss, the sum of each one's (values (B, critics, A)): ``make_loss``'s TD target on
+    that critic's own values, its bootstrap action picked with ``cfg.demo_filter`` on the guide's heading,
+    as the labels they set pick (the policy the agent's network learns to fly)."""
     next_bonus = guide.bonus(guide_actions(batch.next_obs), cfg.demo_filter)
-    target = td_targets(
-        batch.reward, batch.discount, next_critic_target, next_critic_online, cfg.double_dqn, next_bonus
-    )
-    return _weighted_loss(cfg, _taken(critic, batch.action) - jax.lax.stop_gradient(target), batch.weight)
+
+    def one(values, next_target, next_online):  # one critic's (B, A)
+        target = td_targets(batch.reward, batch.discount, next_target, next_online, cfg.double_dqn, next_bonus)
+        return _weighted_loss(cfg, _taken(values, batch.action) - jax.lax.stop_gradient(target), batch.weight)
+
+    return jnp.sum(jax.vmap(one, in_axes=-2)(critic, next_critic_target, next_critic_online))
 
 
 def _check_guide(cfg: TrainConfig, guide_actions, name: str) -> None:
@@ -162,13 +165,14 @@ def make_loss(cfg: TrainConfig, network, guide_actions: Callable | None = None) 
     learning's (``advantage_learning``).  With ``cfg.demo_weight``, the large-margin loss on
     the guide's action of each observation is added (``demonstrations``).  With ``cfg.demo_filter`` the
     network has a critic beside it (``networks.QNetwork.critic``) whose TD loss is added too, and the margin
-    loss's label is the critic's choice (``_filtered_labels``) in place of the guide's heading.
+    loss's label is the critic's choice (``_filtered_labels``) in place of the guide's heading; with
+    ``cfg.critics`` > 1 each critic adds its own TD loss and the label reads their mean values.
     """
     _check_guide(cfg, guide_actions, "make_loss")
     if cfg.demo_filter and not cfg.demo_weight:
         raise ValueError("make_loss: demo_filter needs demo_weight > 0")
 
-    def values(params, obs):  # (the Q-values, the critic's or None)
+    def values(params, obs):  # (the Q-values, the critics' (..., critics, A) or None)
         return network.apply(params, obs, True) if cfg.demo_filter else (network.apply(params, obs), None)
 
     def loss(params, target_params, batch: replay_lib.Batch):
@@ -189,7 +193,8 @@ def make_loss(cfg: TrainConfig, network, guide_actions: Callable | None = None) 
         total = _weighted_loss(cfg, q_taken - target, batch.weight)
         if cfg.demo_filter:
             total = total + _critic_td_loss(cfg, critic, next_critic_target, next_critic_online, batch, guide_actions)
-        return total + _demo_term(cfg, q, batch.obs, batch.weight, guide_actions, critic), jnp.mean(q_taken)
+        heading = guide_actions(batch.obs) if cfg.demo_weight else None
+        return total + _demo_term(cfg, q, heading, batch.weight, critic), jnp.mean(q_taken)
 
     return loss
 
@@ -203,7 +208,7 @@ def make_lambda_loss(cfg: TrainConfig, network, guide_actions: Callable | None =
     target network's at the action the online network picks (Double DQN; with ``cfg.guide_bonus`` on the
     guide's heading, as acting picks).  A truncated step (its successor is not stored) does not count, nor
     does a run rejection failed to replace.  ``cfg.action_gap``, ``cfg.demo_weight`` and ``cfg.demo_filter``
-    act on the learned rows as in ``make_loss``; the critic's targets are lambda-returns of its own values,
+    act on the learned rows as in ``make_loss``; each critic's targets are lambda-returns of its own values,
     its bootstrap action picked with ``demo_filter`` on the guide's heading.
     """
     _check_guide(cfg, guide_actions, "make_lambda_loss")
@@ -211,10 +216,10 @@ def make_lambda_loss(cfg: TrainConfig, network, guide_actions: Callable | None =
         raise ValueError("make_lambda_loss: demo_filter needs demo_weight > 0")
     learn = cfg.lambda_steps
 
-    def values(params, obs):  # (the Q-values, the critic's or None), obs (S, B, D) -> (S, B, A)
+    def values(params, obs):  # obs (S, B, D) -> (the Q-values (S, B, A), the critics' (S, B, critics, A) or None)
         flat = obs.reshape(-1, obs.shape[-1])
         q, critic = network.apply(params, flat, True) if cfg.demo_filter else (network.apply(params, flat), None)
-        shaped = lambda x: None if x is None else x.reshape(*obs.shape[:-1], x.shape[-1])  # noqa: E731
+        shaped = lambda x: None if x is None else x.reshape(*obs.shape[:-1], *x.shape[1:])  # noqa: E731
         return shaped(q), shaped(critic)
 
     def loss(params, target_params, runs: replay_lib.Sequences):
@@ -237,12 +242,17 @@ def make_lambda_loss(cfg: TrainConfig, network, guide_actions: Callable | None =
         learned_critic = None
         if cfg.demo_filter:
             critic_bonus = guide.bonus(heading, cfg.demo_filter)
-            critic_here = bootstrap_values(critic_target, jax.lax.stop_gradient(critic), cfg.double_dqn, critic_bonus)
-            critic_goal = lambda_returns(reward, terminated, last, critic_here, cfg.gamma, cfg.td_lambda)
-            err = _taken(critic[:learn], action) - jax.lax.stop_gradient(critic_goal)
-            total = total + _weighted_loss(cfg, flat(err), flat(weight))
+
+            def critic_loss(own, own_target):  # one critic's values (L + 1, B, A)
+                here = bootstrap_values(own_target, jax.lax.stop_gradient(own), cfg.double_dqn, critic_bonus)
+                goal = lambda_returns(reward, terminated, last, here, cfg.gamma, cfg.td_lambda)
+                err = _taken(own[:learn], action) - jax.lax.stop_gradient(goal)
+                return _weighted_loss(cfg, flat(err), flat(weight))
+
+            total = total + jnp.sum(jax.vmap(critic_loss, in_axes=-2)(critic, critic_target))
             learned_critic = flat(critic[:learn])
-        demo = _demo_term(cfg, flat(q[:learn]), flat(obs[:learn]), flat(weight), guide_actions, learned_critic)
+        learned_heading = flat(heading[:learn]) if cfg.demo_weight else None  # the guide's, computed once
+        demo = _demo_term(cfg, flat(q[:learn]), learned_heading, flat(weight), learned_critic)
         return total + demo, jnp.mean(q_taken)
 
     return loss
@@ -312,7 +322,8 @@ def make_sequence_loss(cfg: TrainConfig, network, guide_actions: Callable | None
         terminated = jnp.swapaxes(seqs.terminated, 0, 1)[burn : burn + learn]
         truncated = last[burn : burn + learn] & ~terminated
         weight = flat(jnp.where(truncated, 0.0, seqs.weight[None, :]))
-        demo = _demo_term(cfg, flat(q[:learn]), flat(obs[burn : burn + learn]), weight, guide_actions)
+        heading = flat(guide_actions(obs[burn : burn + learn])) if cfg.demo_weight else None
+        demo = _demo_term(cfg, flat(q[:learn]), heading, weight)
         return _weighted_loss(cfg, flat(q_taken) - target, weight) + demo, jnp.mean(q_taken)
 
     return loss

@@ -101,8 +101,9 @@ class QNetwork(nn.Module):
       hidden: widths of the dense layers after the concatenation (seed: 512, 64).
       dueling: split the head into value and advantage streams.
       layer_norm: layer norm after each dense layer.
-      critic: a second Q-network beside it, the critic (``TrainConfig.demo_filter``): the same layers,
-        none shared.  The greedy action never reads it.
+      critic: Q-networks beside it, the critics (``TrainConfig.demo_filter``): the same layers, none
+        shared.  The greedy action never reads them.
+      critics: how many (``TrainConfig.critics``), each drawn from its own initial weights.
     """
 
     env_config: EnvConfig
@@ -111,10 +112,11 @@ class QNetwork(nn.Module):
     dueling: bool = False
     layer_norm: bool = False
     critic: bool = False
+    critics: int = 1
 
     @nn.compact
     def __call__(self, obs: jax.Array, with_critic: bool = False):
-        """(..., 7) Q-values of ``obs`` (..., size); with ``with_critic``, (those, the critic's (..., 7))."""
+        """(..., 7) Q-values of ``obs`` (..., size); with ``with_critic``, (those, the critics' (..., critics, 7))."""
 
         def q_values(x):  # the layers are this module's own, a new set at each call
             return _head(
@@ -126,7 +128,7 @@ class QNetwork(nn.Module):
             raise ValueError("with_critic needs a network built with critic=True (TrainConfig.demo_filter)")
         if not (with_critic or (self.critic and self.is_initializing())):
             return q  # choosing: the critic is not run
-        critic = q_values(obs)
+        critic = jnp.stack([q_values(obs) for _ in range(self.critics)], axis=-2)
         return (q, critic) if with_critic else q
 
 
@@ -267,7 +269,7 @@ def _layers(config: Config) -> dict:
 
 def make_mlp(config: Config) -> QNetwork:
     """The ``mlp`` network: ``QNetwork`` with the config's conv, dense, dueling and layer-norm fields."""
-    return QNetwork(**_layers(config), critic=config.train.demo_filter > 0)
+    return QNetwork(**_layers(config), critic=config.train.demo_filter > 0, critics=config.train.critics)
 
 
 def make_gru(config: Config) -> RecurrentQNetwork:
