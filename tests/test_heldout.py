@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sourceseek_jax.agents.baselines import baseline_policies, particle_filter_policy
+from sourceseek_jax.agents.baselines import baseline_policies
 from sourceseek_jax.agents.policy import what_it_sees
 from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.env import SourceSeekEnv
@@ -191,11 +191,10 @@ def test_the_recorded_belief_is_the_one_each_step_chose_by():
     env = SourceSeekEnv(cfg)
     policies = baseline_policies(cfg)
     keys = eval_keys("val", 0, 3)
-    chosen = {n: policies[n] for n in ("oracle", "belief")}
-    chosen["particle_filter"] = particle_filter_policy(cfg, num_particles=128)  # fewer than its 512: a faster compile
+    chosen = {n: policies[n] for n in ("oracle", "belief", "particle_filter")}
     flown = fly_all(env, chosen, keys, record_path=True, record_belief=True)
     filter_rec, onboard_rec = flown["particle_filter"], flown["belief"]
-    assert filter_rec["belief_particles"].shape == (13, 3, 128, 2)
+    assert filter_rec["belief_particles"].shape == (13, 3, 512, 2)
     assert np.all(np.isnan(flown["oracle"]["belief_particles"])) and not np.any(flown["oracle"]["belief_weights"] > 0)
 
     # The first step chose by the belief of the first reading: the onboard filter's at reset ...
@@ -205,7 +204,7 @@ def test_the_recorded_belief_is_the_one_each_step_chose_by():
     assert np.all(np.isnan(first[:, 64:])) and not np.any(onboard_rec["belief_weights"][0][:, 64:])
     np.testing.assert_allclose(onboard_rec["belief_weights"][0][:, :64].sum(-1), 1.0, rtol=1e-5)
     # ... and the particle filter's after it read that reading, with the keys rollout gives it.
-    pf = chosen["particle_filter"]
+    pf = policies["particle_filter"]
     memory = jax.vmap(pf.init)(jax.vmap(lambda k: jax.random.fold_in(k, 2))(keys))
     act_keys = jax.vmap(lambda k: jax.random.fold_in(jax.random.fold_in(k, 1), 0))(keys)
     _, memory = jax.vmap(pf.act)(memory, starts.obs, act_keys)
