@@ -187,6 +187,10 @@ def test_the_dqn_loss_with_the_q_filter_adds_the_critics_td_loss_and_the_margin_
     )
     (want, labels), want_grads = jax.jit(jax.value_and_grad(by_hand, has_aux=True))(params)
     assert 0 < int(jnp.sum(labels != heading)) < 16  # the critic overrules the guide on some rows, not all
+    if critics > 1:  # the mean's labels are not any one critic's, so the figure tells them apart
+        each = net.apply(params, batch.obs, True)[1]
+        for k in range(critics):
+            assert not np.array_equal(_filtered_labels(train, each[:, k], heading), labels)
     np.testing.assert_allclose(got, want, rtol=1e-5)
     for g, wg in zip(jax.tree.leaves(grads), jax.tree.leaves(want_grads), strict=True):
         np.testing.assert_allclose(g, wg, rtol=1e-4, atol=1e-6)
