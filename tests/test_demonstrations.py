@@ -115,7 +115,7 @@ def test_the_critic_network_leaves_the_q_values_and_the_greedy_action_alone(smal
     cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, demo_weight=1.0))
     net = make_network(cfg)
     critic_net = make_network(dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, demo_filter=0.1)))
-    assert critic_net.critic and not net.critic
+    assert critic_net.critics == 1 and net.critics == 0
     obs = random_batch(cfg.env, 3, weight=jnp.ones(16), discount=jnp.ones(16)).obs
     params = jax.jit(net.init)(jax.random.key(0), obs[:1])  # compiled: op by op, a network's init takes seconds
     both = jax.jit(critic_net.init)(jax.random.key(0), obs[:1])
@@ -129,7 +129,7 @@ def test_the_critic_network_leaves_the_q_values_and_the_greedy_action_alone(smal
     np.testing.assert_allclose(q, jax.jit(net.apply)(params, obs), rtol=1e-6)
     assert critic.shape == (16, 1, 7)
     assert not np.allclose(critic[:, 0], q)  # layers of its own
-    with pytest.raises(ValueError, match="with_critic needs a network built with critic=True"):
+    with pytest.raises(ValueError, match="with_critic needs a network built with critics > 0"):
         net.apply(params, obs, True)
 
 

@@ -164,7 +164,7 @@ def make_loss(cfg: TrainConfig, network, guide_actions: Callable | None = None) 
     bootstrap observation (``guide_actions(obs)``).  With ``cfg.action_gap`` the target is advantage
     learning's (``advantage_learning``).  With ``cfg.demo_weight``, the large-margin loss on
     the guide's action of each observation is added (``demonstrations``).  With ``cfg.demo_filter`` the
-    network has a critic beside it (``networks.QNetwork.critic``) whose TD loss is added too, and the margin
+    network has a critic beside it (``networks.QNetwork.critics``) whose TD loss is added too, and the margin
     loss's label is the critic's choice (``_filtered_labels``) in place of the guide's heading; with
     ``cfg.critics`` > 1 each critic adds its own TD loss and the label reads their mean values.
     """

@@ -101,9 +101,9 @@ class QNetwork(nn.Module):
       hidden: widths of the dense layers after the concatenation (seed: 512, 64).
       dueling: split the head into value and advantage streams.
       layer_norm: layer norm after each dense layer.
-      critic: Q-networks beside it, the critics (``TrainConfig.demo_filter``): the same layers, none
-        shared.  The greedy action never reads them.
-      critics: how many (``TrainConfig.critics``), each drawn from its own initial weights.
+      critics: how many Q-networks beside it, the critics (``TrainConfig.demo_filter`` and
+        ``TrainConfig.critics``; 0: none): the same layers, none shared, each drawn from its own initial
+        weights.  The greedy action never reads them.
     """
 
     env_config: EnvConfig
@@ -111,8 +111,7 @@ class QNetwork(nn.Module):
     hidden: Sequence[int] = (512, 64)
     dueling: bool = False
     layer_norm: bool = False
-    critic: bool = False
-    critics: int = 1
+    critics: int = 0
 
     @nn.compact
     def __call__(self, obs: jax.Array, with_critic: bool = False):
@@ -124,9 +123,9 @@ class QNetwork(nn.Module):
             )
 
         q = q_values(obs)
-        if with_critic and not self.critic:
-            raise ValueError("with_critic needs a network built with critic=True (TrainConfig.demo_filter)")
-        if not (with_critic or (self.critic and self.is_initializing())):
+        if with_critic and not self.critics:
+            raise ValueError("with_critic needs a network built with critics > 0 (TrainConfig.demo_filter)")
+        if not (with_critic or (self.critics and self.is_initializing())):
             return q  # choosing: the critic is not run
         critic = jnp.stack([q_values(obs) for _ in range(self.critics)], axis=-2)
         return (q, critic) if with_critic else q
@@ -269,7 +268,7 @@ def _layers(config: Config) -> dict:
 
 def make_mlp(config: Config) -> QNetwork:
     """The ``mlp`` network: ``QNetwork`` with the config's conv, dense, dueling and layer-norm fields."""
-    return QNetwork(**_layers(config), critic=config.train.demo_filter > 0, critics=config.train.critics)
+    return QNetwork(**_layers(config), critics=config.train.critics if config.train.demo_filter > 0 else 0)
 
 
 def make_gru(config: Config) -> RecurrentQNetwork:
