@@ -482,6 +482,11 @@ class LearnerPart:
         "more than 1 needs demo_filter > 0",
         within(1, 8),
     )
+    critic_consensus: bool = param(
+        False,
+        "critics > 1: the label leaves the guide's heading only for a heading that every critic values above "
+        "it by more than demo_filter (the ensemble's least lead), instead of the critics' mean values",
+    )
     action_gap: float = param(
         0.0,
         "advantage learning's alpha (Bellemare et al. 2016): the TD target of an action less alpha times "
@@ -614,6 +619,8 @@ class Config:
             raise ValueError(f"demo_filter needs demo_weight > 0 and the mlp network, got {value!r}")
         if self.train.critics > 1 and not self.train.demo_filter > 0:
             raise ValueError(f"critics > 1 needs demo_filter > 0, got {self.train.critics!r}")
+        if self.train.critic_consensus and not self.train.critics > 1:
+            raise ValueError(f"critic_consensus needs critics > 1, got critics {self.train.critics!r}")
         if self.train.td_lambda > 0 and self.train.network != "mlp":
             raise ValueError(f"td_lambda needs the mlp network, got {self.train.td_lambda!r}")
         if self.train.td_lambda > 0 and self.replay_rows < self.train.lambda_steps + 2:

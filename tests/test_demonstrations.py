@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sourceseek_jax.agents.dqn.demonstrations import margin_loss
-from sourceseek_jax.agents.dqn.losses import _filtered_labels, make_loss
+from sourceseek_jax.agents.dqn.losses import _critics_leads, _filtered_labels, make_loss
 from sourceseek_jax.agents.dqn.networks import make_network
 from sourceseek_jax.config import Config, EnvConfig, TrainConfig
 
@@ -148,11 +148,20 @@ def test_an_ensemble_of_critics_adds_critics_of_their_own_and_keeps_the_first(sm
         assert not np.allclose(c3[:, i], c3[:, j])
 
 
-@pytest.mark.parametrize("critics", [1, 2])
-def test_the_dqn_loss_with_the_q_filter_adds_the_critics_td_loss_and_the_margin_on_its_labels(small, critics):
+@pytest.mark.parametrize(("critics", "consensus"), [(1, False), (2, False), (2, True)])
+def test_the_dqn_loss_with_the_q_filter_adds_the_critics_td_loss_and_the_margin_on_its_labels(
+    small, critics, consensus
+):
     cfg, _, _ = small
     weight, margin, filter_ = 0.7, 0.3, 1.0
-    train = dataclasses.replace(cfg.train, demo_weight=weight, demo_margin=margin, demo_filter=filter_, critics=critics)
+    train = dataclasses.replace(
+        cfg.train,
+        demo_weight=weight,
+        demo_margin=margin,
+        demo_filter=filter_,
+        critics=critics,
+        critic_consensus=consensus,
+    )
     cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, belief_particles=16), train=train)
     net = make_network(cfg)
     batch = random_batch(cfg.env, 11, weight=jnp.ones(16).at[12:].set(0.0), discount=jnp.full(16, 0.97))
@@ -176,8 +185,13 @@ def test_the_dqn_loss_with_the_q_filter_adds_the_critics_td_loss_and_the_margin_
             target = batch.reward + batch.discount * next_target[jnp.arange(16), k, pick]
             err = critic[jnp.arange(16), k, batch.action] - jax.lax.stop_gradient(target)
             critic_td = critic_td + jnp.sum(w * optax.huber_loss(err, delta=train.huber_delta)) / jnp.sum(w)
-        c = jax.lax.stop_gradient(sum(critic[:, k] for k in range(critics)) / critics)  # the labels read the mean
-        labels = jnp.where(jnp.max(c, axis=-1) - c[jnp.arange(16), heading] > filter_, jnp.argmax(c, axis=-1), heading)
+        c = jax.lax.stop_gradient(critic)
+        if consensus:  # each action's least lead on the guide's heading over the critics
+            lead = jnp.min(c - c[jnp.arange(16), :, heading][:, :, None], axis=1)
+        else:  # the mean's lead
+            mean = sum(c[:, k] for k in range(critics)) / critics
+            lead = mean - mean[jnp.arange(16), heading][:, None]
+        labels = jnp.where(jnp.max(lead, axis=-1) > filter_, jnp.argmax(lead, axis=-1), heading)
         others = jnp.where(jax.nn.one_hot(labels, 7) > 0, -jnp.inf, q)
         hinge = jnp.maximum(0.0, margin - (q[jnp.arange(16), labels] - jnp.max(others, axis=-1)))
         return td + critic_td + weight * jnp.sum(w * hinge) / jnp.sum(w), labels
@@ -187,10 +201,12 @@ def test_the_dqn_loss_with_the_q_filter_adds_the_critics_td_loss_and_the_margin_
     )
     (want, labels), want_grads = jax.jit(jax.value_and_grad(by_hand, has_aux=True))(params)
     assert 0 < int(jnp.sum(labels != heading)) < 16  # the critic overrules the guide on some rows, not all
-    if critics > 1:  # the mean's labels are not any one critic's, so the figure tells them apart
+    if critics > 1:  # the labels are not any one critic's, nor (with consensus) the mean's: the figure tells
         each = net.apply(params, batch.obs, True)[1]
         for k in range(critics):
             assert not np.array_equal(_filtered_labels(train, each[:, k], heading), labels)
+        if consensus:
+            assert not np.array_equal(_filtered_labels(train, jnp.mean(each, axis=1), heading), labels)
     np.testing.assert_allclose(got, want, rtol=1e-5)
     for g, wg in zip(jax.tree.leaves(grads), jax.tree.leaves(want_grads), strict=True):
         np.testing.assert_allclose(g, wg, rtol=1e-4, atol=1e-6)
@@ -212,3 +228,28 @@ def test_the_q_filter_needs_the_margin_loss_and_the_mlp():
     with pytest.raises(ValueError, match="^critics must be in"):
         TrainConfig(critics=0)
     assert Config(env=env, train=TrainConfig(demo_weight=1.0, demo_filter=0.1, critics=2)).train.critics == 2
+    with pytest.raises(ValueError, match=r"^critic_consensus needs critics > 1, got critics 1$"):
+        Config(env=env, train=TrainConfig(demo_weight=1.0, demo_filter=0.1, critic_consensus=True))
+
+
+def test_with_consensus_the_label_leaves_the_guide_only_where_every_critic_says_so():
+    # Two critics, the guide's heading 0, a filter of 0.1; actions 4-6 trail at -5 throughout.  Row 0:
+    # both put action 1 ahead (by 0.3 and 0.2).  Row 1: one critic puts action 1 ahead by 0.5, the other
+    # behind by 0.1 (the mean leads by 0.2).  Row 2: each critic puts a different action ahead (2 and 3,
+    # by 0.4), trailing in the other.  Row 3: both put 3 ahead (by 0.15 and 0.6), and 2 by 0.7 in one only.
+    rows = [
+        [[1.0, 1.3, 0.0, 0.0], [2.0, 2.2, 0.0, 0.0]],
+        [[1.0, 1.5, 0.0, 0.0], [1.0, 0.9, 0.0, 0.0]],
+        [[0.0, 0.0, 0.4, -1.0], [0.0, 0.0, -1.0, 0.4]],
+        [[0.0, 0.0, 0.7, 0.15], [0.0, 0.0, -0.2, 0.6]],
+    ]
+    critic_q = jnp.concatenate([jnp.array(rows), jnp.full((4, 2, 3), -5.0)], axis=-1)
+    guide_heading = jnp.zeros(4, jnp.int32)
+    train = TrainConfig(demo_weight=1.0, demo_filter=0.1, critics=2)
+    mean = _filtered_labels(train, _critics_leads(train, critic_q, guide_heading), guide_heading)
+    np.testing.assert_array_equal(mean, [1, 1, 0, 3])  # the mean leads by more than 0.1 on rows 0, 1 and 3
+    consensus = dataclasses.replace(train, critic_consensus=True)
+    leads = _critics_leads(consensus, critic_q, guide_heading)
+    want = [[0, 0.2, -2, -2], [0, -0.1, -1, -1], [0, 0, -1, -1], [0, 0, -0.2, 0.15]]
+    np.testing.assert_allclose(leads[:, :4], want, atol=1e-6)
+    np.testing.assert_array_equal(_filtered_labels(consensus, leads, guide_heading), [1, 0, 0, 3])
