@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sourceseek_jax.agents.dqn.demonstrations import margin_loss
-from sourceseek_jax.agents.dqn.losses import _critics_leads, _filtered_labels, make_loss
+from sourceseek_jax.agents.dqn.losses import _critics_values, _filtered_labels, make_loss
 from sourceseek_jax.agents.dqn.networks import make_network
 from sourceseek_jax.config import Config, EnvConfig, TrainConfig
 
@@ -201,7 +201,7 @@ def test_the_dqn_loss_with_the_q_filter_adds_the_critics_td_loss_and_the_margin_
     )
     (want, labels), want_grads = jax.jit(jax.value_and_grad(by_hand, has_aux=True))(params)
     assert 0 < int(jnp.sum(labels != heading)) < 16  # the critic overrules the guide on some rows, not all
-    if critics > 1:  # the labels are not any one critic's, nor (with consensus) the mean's: the figure tells
+    if critics > 1:  # the labels are no one critic's, nor (consensus) the mean's, so the figure tells them apart
         each = net.apply(params, batch.obs, True)[1]
         for k in range(critics):
             assert not np.array_equal(_filtered_labels(train, each[:, k], heading), labels)
@@ -246,10 +246,10 @@ def test_with_consensus_the_label_leaves_the_guide_only_where_every_critic_says_
     critic_q = jnp.concatenate([jnp.array(rows), jnp.full((4, 2, 3), -5.0)], axis=-1)
     guide_heading = jnp.zeros(4, jnp.int32)
     train = TrainConfig(demo_weight=1.0, demo_filter=0.1, critics=2)
-    mean = _filtered_labels(train, _critics_leads(train, critic_q, guide_heading), guide_heading)
+    mean = _filtered_labels(train, _critics_values(train, critic_q, guide_heading), guide_heading)
     np.testing.assert_array_equal(mean, [1, 1, 0, 3])  # the mean leads by more than 0.1 on rows 0, 1 and 3
     consensus = dataclasses.replace(train, critic_consensus=True)
-    leads = _critics_leads(consensus, critic_q, guide_heading)
+    leads = _critics_values(consensus, critic_q, guide_heading)
     want = [[0, 0.2, -2, -2], [0, -0.1, -1, -1], [0, 0, -1, -1], [0, 0, -0.2, 0.15]]
     np.testing.assert_allclose(leads[:, :4], want, atol=1e-6)
     np.testing.assert_array_equal(_filtered_labels(consensus, leads, guide_heading), [1, 0, 0, 3])

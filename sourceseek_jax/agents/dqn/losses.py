@@ -119,21 +119,20 @@ def _demo_term(
     """``cfg.demo_weight`` times the ``weight``-ed mean of the large-margin loss
     (``demonstrations.margin_loss``) on ``heading``, the guide's action of each learned observation, or with
     the critics' values ``critic_q`` (..., critics, A) on the Q-filter's labels (``_filtered_labels`` of
-    ``_critics_leads``); 0 when off (``heading`` is then None)."""
+    ``_critics_values``); 0 when off (``heading`` is then None)."""
     if not cfg.demo_weight:
         return jnp.zeros((), q.dtype)
     labels = heading
     if critic_q is not None:
-        labels = _filtered_labels(cfg, _critics_leads(cfg, critic_q, heading), labels)
+        labels = _filtered_labels(cfg, _critics_values(cfg, critic_q, heading), labels)
     per_sample = demonstrations.margin_loss(q, labels, cfg.demo_margin)
     return cfg.demo_weight * _weighted_mean(per_sample, weight)
 
 
-def _critics_leads(cfg: TrainConfig, critic_q: jax.Array, guide_heading: jax.Array) -> jax.Array:
-    """(..., A): what the Q-filter compares with the guide's heading's, from the critics' values
-    ``critic_q`` (..., critics, A): their mean values, or with ``cfg.critic_consensus`` the least over the
-    critics of each action's lead on the guide's heading (its own 0), so that a heading leads only where
-    every critic says it does."""
+def _critics_values(cfg: TrainConfig, critic_q: jax.Array, guide_heading: jax.Array) -> jax.Array:
+    """(..., A): the values the Q-filter reads from the critics' ``critic_q`` (..., critics, A): their mean,
+    or with ``cfg.critic_consensus`` each action's least lead over the critics on the guide's heading (the
+    guide's own lead 0), so that a heading leads only where every critic says it does."""
     if not cfg.critic_consensus:
         return jnp.mean(critic_q, axis=-2)
     leads = critic_q - jnp.take_along_axis(critic_q, guide_heading[..., None, None], axis=-1)
@@ -178,7 +177,7 @@ def make_loss(cfg: TrainConfig, network, guide_actions: Callable | None = None) 
     network has a critic beside it (``networks.QNetwork.critics``) whose TD loss is added too, and the margin
     loss's label is the critic's choice (``_filtered_labels``) in place of the guide's heading; with
     ``cfg.critics`` > 1 each critic adds its own TD loss and the label reads their mean values (or, with
-    ``cfg.critic_consensus``, leaves the guide only where every critic agrees: ``_critics_leads``).
+    ``cfg.critic_consensus``, leaves the guide only where every critic agrees: ``_critics_values``).
     """
     _check_guide(cfg, guide_actions, "make_loss")
     if cfg.demo_filter and not cfg.demo_weight:
