@@ -26,7 +26,7 @@ from _common import best_of, command_line, machine_line  # noqa: E402
 
 from sourceseek_jax import pairing  # noqa: E402
 from sourceseek_jax.agents.baselines import particle_filter_policy  # noqa: E402
-from sourceseek_jax.agents.planner import planner_policy  # noqa: E402
+from sourceseek_jax.agents.planner import ROLLOUT_PARTICLES, planner_policy  # noqa: E402
 from sourceseek_jax.config import default_config  # noqa: E402
 from sourceseek_jax.env import SourceSeekEnv  # noqa: E402
 from sourceseek_jax.heldout import evaluate_policies  # noqa: E402
@@ -55,7 +55,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=100, help="held-out worlds (default 100)")
     parser.add_argument("--budgets", default="4x10,8x20,16x20", help="TRUTHSxHORIZON, comma-separated")
-    parser.add_argument("--rollout-particles", type=int, default=64, help="the rollouts' filter (default 64)")
+    parser.add_argument(
+        "--rollout-particles",
+        type=int,
+        default=ROLLOUT_PARTICLES,
+        help=f"the rollouts' filter (default {ROLLOUT_PARTICLES})",
+    )
     parser.add_argument(
         "--margin", type=float, default=1.0, help="standard errors a plan must lead the filter's rule by (default 1)"
     )

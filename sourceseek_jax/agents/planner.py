@@ -70,6 +70,10 @@ VELOCITY_LAG = (0.65, 0.7)
 #: A truth not found within the horizon costs the horizon plus its remaining distance over a step's length
 #: times this: the particle filter flies about 1.7 times the straight line (docs/tuning.md, the headroom).
 TO_GO_FACTOR = 1.5
+#: The budget of one decision: truths drawn from the belief, steps each is flown, and particles of the filter
+#: each rollout carries.  32 truths cut the rollouts' sampling noise where 16 did not (docs/tuning.md, the
+#: rollout planner); a horizon of 40 bought nothing over 20.
+TRUTHS, HORIZON, ROLLOUT_PARTICLES = 32, 20, 64
 
 
 @struct.dataclass
@@ -208,9 +212,9 @@ def heading_scores(
     altitude: jax.Array,
     model: belief_lib.SensorModel,
     bound: jax.Array | None = None,
-    truths: int = 16,
-    horizon: int = 20,
-    rollout_particles: int = 64,
+    truths: int = TRUTHS,
+    horizon: int = HORIZON,
+    rollout_particles: int = ROLLOUT_PARTICLES,
     commit: int = 1,
     **rollout,
 ) -> jax.Array:
@@ -253,9 +257,9 @@ def choose(steps: jax.Array, base_slot: jax.Array, free: jax.Array, margin: floa
 def planner_policy(
     config: EnvConfig,
     task: EnvConfig | None = None,
-    truths: int = 32,
-    horizon: int = 20,
-    rollout_particles: int = 64,
+    truths: int = TRUTHS,
+    horizon: int = HORIZON,
+    rollout_particles: int = ROLLOUT_PARTICLES,
     num_particles: int = 512,
     explore_steps: int = 3,
     info_weight: float = steering.INFO_WEIGHT,
