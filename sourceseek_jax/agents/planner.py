@@ -71,8 +71,8 @@ VELOCITY_LAG = (0.65, 0.7)
 #: times this: the particle filter flies about 1.7 times the straight line (docs/tuning.md, the headroom).
 TO_GO_FACTOR = 1.5
 #: The budget of one decision: truths drawn from the belief, steps each is flown, and particles of the filter
-#: each rollout carries.  32 truths cut the rollouts' sampling noise where 16 did not (docs/tuning.md, the
-#: rollout planner); a horizon of 40 bought nothing over 20.
+#: each rollout carries: 32 truths for less sampling noise in the rollouts, and 20 steps, as a horizon of 40
+#: bought nothing (docs/tuning.md, the rollout planner).
 TRUTHS, HORIZON, ROLLOUT_PARTICLES = 32, 20, 64
 
 
