@@ -141,8 +141,8 @@ def _critics_values(cfg: TrainConfig, critic_q: jax.Array, guide_heading: jax.Ar
 
 def _filtered_labels(cfg: TrainConfig, critic_q: jax.Array, guide_heading: jax.Array) -> jax.Array:
     """The margin loss's labels under the Q-filter (``cfg.demo_filter``): the critic's argmax with
-    ``demo_filter`` on the guide's heading, so the guide's heading unless the critic's values ``critic_q``
-    (..., A) put another heading above it by more than that."""
+    ``demo_filter`` on the guide's heading, so the guide's heading unless the values ``critic_q`` (..., A), one
+    critic's or the ensemble's (``_critics_values``), put another heading above it by more than that."""
     return jnp.argmax(jax.lax.stop_gradient(critic_q) + guide.bonus(guide_heading, cfg.demo_filter), axis=-1)
 
 
