@@ -13,8 +13,8 @@ from its start (imports and compiling included):
   epochs (``time_to_solve.run_ours``, with an empty compilation cache);
 * **rejax**, for each of ``--algos``: first, unless ``--screen-s 0``, a short
   sweep, one run of ``--screen-s`` seconds for the library's defaults and for
-  each variation in ``SWEEPS`` (the learning rate, the number of worlds, the
-  exploration or entropy, and rejax's reward normalization); then the configuration that validated best
+  each variation in ``SWEEPS`` (the learning rate, the number of worlds and
+  rejax's reward normalization); then the configuration that validated best
   trains again from scratch for the full budget: ``--budget-s``, and never
   less than our run's wall time, so each gets at least what ``make train``
   takes.  The schedules rejax derives from ``total_timesteps`` (epsilon's
@@ -55,15 +55,12 @@ ALGOS = ("dqn", "pqn", "ppo")
 #: SourceSeek-v0's preset (``gymnax_env.PRESET_OF_ID``): the worlds every trainer here learns on.
 PRESET = "default"
 THRESHOLDS = (0.5, 0.95)
-#: One variation at a time from rejax's defaults: the two or three settings these learners are most sensitive to.
-#: rejax's own reward normalization too: the task pays 1000 for the goal beside -0.001 d a step.
+#: One variation at a time from rejax's defaults (learning rate 3e-4): a faster rate, more worlds, and rejax's own
+#: reward normalization, as the task pays 1000 for the goal beside -0.001 d a step.
 SWEEPS = {
-    "dqn": ({"learning_rate": 1e-3}, {"learning_rate": 1e-4}, {"num_envs": 64}, {"exploration_fraction": 0.3},
-            {"normalize_rewards": True}),
-    "pqn": ({"learning_rate": 1e-3}, {"learning_rate": 1e-4}, {"num_envs": 256}, {"exploration_fraction": 0.3},
-            {"normalize_rewards": True}),
-    "ppo": ({"learning_rate": 1e-3}, {"learning_rate": 1e-4}, {"num_envs": 256}, {"ent_coef": 0.05},
-            {"normalize_rewards": True}),
+    "dqn": ({"learning_rate": 1e-3}, {"num_envs": 64}, {"normalize_rewards": True}),
+    "pqn": ({"learning_rate": 1e-3}, {"num_envs": 256}, {"normalize_rewards": True}),
+    "ppo": ({"learning_rate": 1e-3}, {"num_envs": 256}, {"normalize_rewards": True}),
 }  # fmt: skip
 
 
