@@ -125,6 +125,9 @@ def worker(args) -> None:
         return jnp.mean(outcome == 0), jnp.mean(outcome == 1)
 
     ts = algo.init_state(jax.random.PRNGKey(args.seed))
+    # rejax 0.1.3 starts its reward statistics as ints and its iteration returns them as floats: the compiled chunk
+    # takes the state with the types it returns, or normalize_rewards fails at the second chunk.
+    ts = jax.tree.map(lambda x, s: jnp.asarray(x, s.dtype), ts, jax.eval_shape(chunk, ts))
     started = time.time()
     step = jax.jit(chunk).lower(ts).compile()
     compile_s = time.time() - started
@@ -147,20 +150,25 @@ def worker(args) -> None:
 
 def run_rejax(args, algo: str, overrides: dict, budget_s: float, workdir: str) -> dict:
     """One rejax run in a fresh process (this script's worker), killed at ``budget_s``; its curve."""
-    from time_to_solve import _run
+    from time_to_solve import WorkerFailed, _run
 
     path = os.path.join(workdir, f"{algo}-{len(os.listdir(workdir))}.jsonl")
     launch = time.time()
     cmd = [sys.executable, os.path.abspath(__file__), "--worker", path, "--worker-algo", algo, "--overrides",
            json.dumps(overrides), "--launch", repr(launch), "--eval-every",
            str(args.eval_every), "--seed", str(args.seed)]  # fmt: skip
-    _run(cmd, budget_s)
+    failed = None
+    try:
+        _run(cmd, budget_s)
+    except WorkerFailed as e:  # this configuration's failure, not the benchmark's: the others still run
+        failed = str(e).strip().splitlines()[-1]
     curve = [json.loads(line) for line in open(path)] if os.path.exists(path) else []
     last = curve[-1] if curve else {}
-    print(f"  rejax {algo} ({label(overrides)}), {budget_s:.0f} s: best {score(curve)[0]:.3f}", flush=True)
+    said = f"failed: {failed}" if failed else f"best {score(curve)[0]:.3f}"
+    print(f"  rejax {algo} ({label(overrides)}), {budget_s:.0f} s: {said}", flush=True)
     return {"algo": algo, "settings": label(overrides), "overrides": overrides, "budget_s": round(budget_s, 1),
             "curve": curve, "env_steps": last.get("env_steps", 0), "compile_s": last.get("compile_s"),
-            "env_steps_per_s": last.get("env_steps_per_s")}  # fmt: skip
+            "env_steps_per_s": last.get("env_steps_per_s"), "failed": failed}  # fmt: skip
 
 
 def summary(r: dict) -> dict:
@@ -173,6 +181,7 @@ def summary(r: dict) -> dict:
         "final_success": curve[-1]["success"] if curve else None,
         "env_steps": r["env_steps"],
         "env_steps_per_s": r["env_steps_per_s"],
+        "failed": r.get("failed"),
     }
 
 
@@ -214,7 +223,8 @@ def main(argv=None):
             if args.screen_s > 0:
                 runs = [run_rejax(args, algo, o, args.screen_s, rejax_dir) for o in ({}, *SWEEPS[algo])]
                 screened += runs
-                best = max(runs, key=lambda r: score(r["curve"]))["overrides"]
+                best = max((r for r in runs if not r["failed"]), key=lambda r: score(r["curve"]), default=runs[0])
+                best = best["overrides"]
             full.append(run_rejax(args, algo, best, budget, rejax_dir))
         sb3 = None
         if args.sb3_budget_s != 0:
@@ -256,7 +266,8 @@ def main(argv=None):
     if screened:
         print(f"sweep ({args.screen_s:.0f} s each, best validation success):")
         for r in screened:
-            print(f"  rejax {r['algo']:<4} {r['settings']:<28} {summary(r)['best_success'] or 0:.3f}")
+            said = f"failed: {r['failed']}" if r["failed"] else f"{summary(r)['best_success'] or 0:.3f}"
+            print(f"  rejax {r['algo']:<4} {r['settings']:<28} {said}")
     print(json.dumps(result))
 
 

@@ -127,8 +127,12 @@ def run_sb3(args, workdir: str) -> dict:
             "env_steps": curve[-1]["env_steps"] if curve else 0}  # fmt: skip
 
 
+class WorkerFailed(SystemExit):
+    """A worker process exited with an error: the benchmark ends with its message unless its caller goes on."""
+
+
 def _run(cmd: list[str], budget_s: float, env: dict | None = None) -> tuple[str, bool]:
-    """(stdout and stderr, whether it ended by itself within ``budget_s``); a failure is an error."""
+    """(stdout and stderr, whether it ended by itself within ``budget_s``); a failure raises ``WorkerFailed``."""
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT, env=env)
     try:
         out, _ = proc.communicate(timeout=budget_s)
@@ -137,7 +141,7 @@ def _run(cmd: list[str], budget_s: float, env: dict | None = None) -> tuple[str,
         out, _ = proc.communicate()
         return out, False
     if proc.returncode != 0:
-        sys.exit(f"time_to_solve: {' '.join(cmd[:3])} ... exited {proc.returncode}:\n{out[-3000:]}")
+        raise WorkerFailed(f"time_to_solve: {' '.join(cmd[:3])} ... exited {proc.returncode}:\n{out[-3000:]}")
     return out, True
 
 
