@@ -26,8 +26,9 @@ from its start (imports and compiling included):
 Every trainer is validated the same way: its greedy action (the argmax of the
 Q-values, or of the policy's logits) on the first ``eval_episodes`` worlds of
 the ``val`` split (``heldout.rollout``), every ``--eval-every`` epochs of
-env steps (an epoch of the preset: 100 x 512); validation counts in the wall
-time.  Env steps/s is each trainer's own: training time only, compile and
+env steps (an epoch of the preset: 100 x 512), and a screening run at least
+every quarter of ``--screen-s`` as well; validation counts in the wall time.
+Env steps/s is each trainer's own: training time only, compile and
 validation left out.  Prints the command, the machine, a table, a JSON line;
 writes ``peer_rejax.png`` (success against wall time, every full-budget run)
 and ``peer_rejax.json`` (every curve) to ``--out``.
@@ -100,9 +101,12 @@ def worker(args) -> None:
     per_iteration = algo.num_envs * getattr(algo, "num_steps", 1)
     every = args.eval_every * cfg.iterations_per_epoch * preset.env.num_envs
     iterations = max(1, -(-every // per_iteration))
+    # A screening run validates by wall time as well (``--validate-s``), so in sixteenths of the interval: one
+    # world's DQN takes minutes for an interval's env steps.
+    piece = -(-iterations // (16 if args.validate_s else 1))
 
     def chunk(ts):
-        return jax.lax.fori_loop(0, iterations, lambda _, t: algo.train_iteration(t), ts)
+        return jax.lax.fori_loop(0, piece, lambda _, t: algo.train_iteration(t), ts)
 
     def greedy(ts):
         def act(obs, key):
@@ -134,10 +138,13 @@ def worker(args) -> None:
     out = open(args.worker, "a")
     env_steps, train_s, val_s = 0, 0.0, 0.0
     while True:
-        t0 = time.time()
-        ts = jax.block_until_ready(step(ts))
-        train_s += time.time() - t0
-        env_steps += iterations * per_iteration
+        since, validated = 0, time.time()
+        while since < iterations and not (args.validate_s and time.time() - validated >= args.validate_s):
+            t0 = time.time()
+            ts = jax.block_until_ready(step(ts))
+            train_s += time.time() - t0
+            since += piece
+        env_steps += since * per_iteration
         t0 = time.time()
         success, collision = (float(x) for x in jax.device_get(rates(ts)))
         val_s += time.time() - t0
@@ -148,15 +155,16 @@ def worker(args) -> None:
         out.flush()
 
 
-def run_rejax(args, algo: str, overrides: dict, budget_s: float, workdir: str) -> dict:
-    """One rejax run in a fresh process (this script's worker), killed at ``budget_s``; its curve."""
+def run_rejax(args, algo: str, overrides: dict, budget_s: float, workdir: str, validate_s: float = 0.0) -> dict:
+    """One rejax run in a fresh process (this script's worker), killed at ``budget_s``; its curve.  With
+    ``validate_s``, it validates at least that often in seconds of training, not only every ``eval_every``."""
     from time_to_solve import WorkerFailed, _run
 
     path = os.path.join(workdir, f"{algo}-{len(os.listdir(workdir))}.jsonl")
     launch = time.time()
     cmd = [sys.executable, os.path.abspath(__file__), "--worker", path, "--worker-algo", algo, "--overrides",
            json.dumps(overrides), "--launch", repr(launch), "--eval-every",
-           str(args.eval_every), "--seed", str(args.seed)]  # fmt: skip
+           str(args.eval_every), "--seed", str(args.seed), "--validate-s", repr(validate_s)]  # fmt: skip
     failed = None
     try:
         _run(cmd, budget_s)
@@ -199,6 +207,7 @@ def main(argv=None):
     parser.add_argument("--worker-algo", help=argparse.SUPPRESS)
     parser.add_argument("--overrides", default="{}", help=argparse.SUPPRESS)
     parser.add_argument("--launch", type=float, help=argparse.SUPPRESS)
+    parser.add_argument("--validate-s", type=float, default=0.0, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.worker:
         return worker(args)
@@ -221,7 +230,9 @@ def main(argv=None):
         for algo in algos:
             best = {}
             if args.screen_s > 0:
-                runs = [run_rejax(args, algo, o, args.screen_s, rejax_dir) for o in ({}, *SWEEPS[algo])]
+                runs = [
+                    run_rejax(args, algo, o, args.screen_s, rejax_dir, args.screen_s / 4) for o in ({}, *SWEEPS[algo])
+                ]
                 screened += runs
                 best = max((r for r in runs if not r["failed"]), key=lambda r: score(r["curve"]), default=runs[0])
                 best = best["overrides"]
