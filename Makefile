@@ -71,7 +71,7 @@ bench: $(VENV)/.installed
 	$(PY) benchmarks/train_throughput.py --out $(OUT)
 
 # Stable-Baselines3, torch (CPU build) and rejax only here, never for training or tests.  About 3 hours:
-# peer_rejax.py's sweep (18 runs of 4 min) and its full runs of 20 min (rejax's three and SB3's).
+# peer_rejax.py's sweep (12 runs of 4 min) and its full runs of 20 min (rejax's three and SB3's).
 bench-peer: $(VENV)/.installed
 	$(PY) -m pip install -q -e '.[bench]'
 	mkdir -p $(OUT)

@@ -234,8 +234,8 @@ def main(argv=None):
                     run_rejax(args, algo, o, args.screen_s, rejax_dir, args.screen_s / 4) for o in ({}, *SWEEPS[algo])
                 ]
                 screened += runs
-                best = max((r for r in runs if not r["failed"]), key=lambda r: score(r["curve"]), default=runs[0])
-                best = best["overrides"]
+                winner = max((r for r in runs if not r["failed"]), key=lambda r: score(r["curve"]), default=runs[0])
+                best = winner["overrides"]
             full.append(run_rejax(args, algo, best, budget, rejax_dir))
         sb3 = None
         if args.sb3_budget_s != 0:
