@@ -31,7 +31,9 @@ every quarter of ``--screen-s`` as well; validation counts in the wall time.
 Env steps/s is each trainer's own: training time only, compile and
 validation left out.  Prints the command, the machine, a table, a JSON line;
 writes ``peer_rejax.png`` (success against wall time, every full-budget run)
-and ``peer_rejax.json`` (every curve) to ``--out``.
+and ``peer_rejax.json`` (every curve) to ``--out``.  ``--plot-from a.json,b.json``
+only plots: ours from the first saved run, each algorithm from the first that
+has it, for a benchmark run in parts (``--algos``).
 
 rejax 0.1.3 was written for gymnax's older API, whose ``step`` returns
 ``(obs, state, reward, done, info)``; gymnax 1.0.1 returns terminated and
@@ -193,6 +195,45 @@ def summary(r: dict) -> dict:
     }
 
 
+def plot(rows: list[tuple[str, dict]], out: str) -> None:
+    from time_to_solve import plot_curves
+
+    os.makedirs(out, exist_ok=True)
+    styled = [(name, r, "o-") for name, r in rows]
+    plot_curves(styled, os.path.join(out, "peer_rejax.png"), THRESHOLDS, size=(7.5, 4.2), ms=2.5, lw=1.2,
+                legend_size=8)  # fmt: skip
+
+
+def merged_rows(paths: list[str]) -> list[tuple[str, dict]]:
+    """The full-budget runs of several saved ``peer_rejax.json``: ours from the first, then each rejax algorithm
+    and SB3 from the first file that has it, so a benchmark run in parts plots as one.  ValueError names a file
+    that is not one."""
+    rows, seen = [], set()
+    for i, path in enumerate(paths):
+        try:
+            with open(path) as f:
+                saved = json.load(f)
+            runs = [("sourceseek_jax (ours)", "ours", saved["ours"])] if i == 0 else []
+            runs += [(f"rejax {r['algo']} ({r['settings']})", r["algo"], r) for r in saved["rejax"]]
+            runs += [("SB3 DQN (our learner's settings)", "sb3", saved["sb3"])]
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise ValueError(f"{path}: not a saved peer_rejax.json ({type(e).__name__}: {e})") from None
+        for name, key, r in runs:
+            if r and key not in seen:
+                seen.add(key)
+                rows.append((name, r))
+    return rows
+
+
+def plot_from(parser, args) -> None:
+    try:
+        rows = merged_rows([p for p in args.plot_from.split(",") if p])
+    except ValueError as e:
+        parser.error(f"--plot-from: {e}")
+    plot(rows, args.out)
+    print(f"{os.path.join(args.out, 'peer_rejax.png')}: " + "; ".join(name for name, _ in rows))
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--algos", default=",".join(ALGOS), help=f"rejax algorithms, comma-separated: {ALGOS}")
@@ -203,6 +244,7 @@ def main(argv=None):
     parser.add_argument("--sb3-budget-s", type=float, default=-1.0, help="SB3's budget; -1: rejax's; 0 skips SB3")
     parser.add_argument("--seed", type=int, default=0, help="rejax's seed")
     parser.add_argument("--out", default="runs/bench", help="folder of peer_rejax.png and peer_rejax.json")
+    parser.add_argument("--plot-from", metavar="JSON,...", help="only plot these saved runs' full-budget curves")
     parser.add_argument("--worker", help=argparse.SUPPRESS)
     parser.add_argument("--worker-algo", help=argparse.SUPPRESS)
     parser.add_argument("--overrides", default="{}", help=argparse.SUPPRESS)
@@ -211,12 +253,14 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if args.worker:
         return worker(args)
+    if args.plot_from:
+        return plot_from(parser, args)
     algos = [a for a in args.algos.split(",") if a]
     if unknown := [a for a in algos if a not in ALGOS]:
         parser.error(f"--algos: {', '.join(unknown)} unknown; allowed: {', '.join(ALGOS)}")
 
     from _common import command_line, machine_line
-    from time_to_solve import SB3_SETTINGS, _fmt, plot_curves, run_ours, run_sb3
+    from time_to_solve import SB3_SETTINGS, _fmt, run_ours, run_sb3
 
     ours_args = argparse.Namespace(preset=PRESET, eval_every=args.eval_every, ours_args="",
                                    ours_budget_s=args.ours_budget_s)  # fmt: skip
@@ -251,10 +295,7 @@ def main(argv=None):
     result |= {r["algo"]: summary(r) | {"settings": r["settings"]} for r in full}
     result |= {"sb3": summary(sb3) | {"settings": sb3["settings"]}} if sb3 is not None else {}
     result["screened"] = [{"algo": r["algo"], "settings": r["settings"], **summary(r)} for r in screened]
-    os.makedirs(args.out, exist_ok=True)
-    styled = [(name, r, "o-") for name, r in rows]
-    plot_curves(styled, os.path.join(args.out, "peer_rejax.png"), THRESHOLDS, size=(7.5, 4.2), ms=2.5, lw=1.2,
-                legend_size=8)  # fmt: skip
+    plot(rows, args.out)
     with open(os.path.join(args.out, "peer_rejax.json"), "w") as f:
         json.dump({"result": result, "ours": ours, "rejax": full, "sb3": sb3, "screened": screened}, f)
 
