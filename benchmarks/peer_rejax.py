@@ -204,6 +204,13 @@ def plot(rows: list[tuple[str, dict]], out: str) -> None:
                 legend_size=8)  # fmt: skip
 
 
+def labelled(ours: dict | None, rejax: list[dict], sb3: dict | None) -> list[tuple[str, str, dict]]:
+    """``(label, key, run)`` of each full-budget run given: ours, each rejax algorithm, SB3."""
+    rows = [("sourceseek_jax (ours)", "ours", ours)] if ours is not None else []
+    rows += [(f"rejax {r['algo']} ({r['settings']})", r["algo"], r) for r in rejax]
+    return rows + ([("SB3 DQN (our learner's settings)", "sb3", sb3)] if sb3 is not None else [])
+
+
 def merged_rows(paths: list[str]) -> list[tuple[str, dict]]:
     """The full-budget runs of several saved ``peer_rejax.json``: ours from the first, then each rejax algorithm
     and SB3 from the first file that has it, so a benchmark run in parts plots as one.  ValueError names a file
@@ -213,9 +220,7 @@ def merged_rows(paths: list[str]) -> list[tuple[str, dict]]:
         try:
             with open(path) as f:
                 saved = json.load(f)
-            runs = [("sourceseek_jax (ours)", "ours", saved["ours"])] if i == 0 else []
-            runs += [(f"rejax {r['algo']} ({r['settings']})", r["algo"], r) for r in saved["rejax"]]
-            runs += [("SB3 DQN (our learner's settings)", "sb3", saved["sb3"])]
+            runs = labelled(saved["ours"] if i == 0 else None, saved["rejax"], saved["sb3"])
         except (OSError, ValueError, KeyError, TypeError) as e:
             raise ValueError(f"{path}: not a saved peer_rejax.json ({type(e).__name__}: {e})") from None
         for name, key, r in runs:
@@ -288,8 +293,7 @@ def main(argv=None):
                                           seed=args.seed, sb3_budget_s=sb3_budget)  # fmt: skip
             sb3 = run_sb3(sb3_args, workdir) | {"budget_s": round(sb3_budget, 1), "env_steps_per_s": None}
 
-    rows = [("sourceseek_jax (ours)", ours)] + [(f"rejax {r['algo']} ({r['settings']})", r) for r in full]
-    rows += [("SB3 DQN (our learner's settings)", sb3)] if sb3 is not None else []
+    rows = [(name, r) for name, _, r in labelled(ours, full, sb3)]
     result = {"benchmark": "peer_rejax", "preset": PRESET, "rejax_budget_s": round(budget, 1),
               "screen_s": args.screen_s, "ours": summary(ours)}  # fmt: skip
     result |= {r["algo"]: summary(r) | {"settings": r["settings"]} for r in full}
