@@ -45,9 +45,7 @@ def _uniform(keys: jax.Array, names: tuple[str, ...], config: EnvConfig) -> dict
 
 
 def draw(key: jax.Array, config: EnvConfig) -> Conditions:
-    """Each range field drawn uniformly from its (min, max); a pinned one is its value exactly."""
-    values = _uniform(jax.random.split(key, len(RANGE_FIELDS)), RANGE_FIELDS, config)
-    if config.detects:  # their own keys, so the other draws are a range world's
-        detection_keys = jax.random.split(jax.random.fold_in(key, 1), len(DETECTION_FIELDS))
-        values |= _uniform(detection_keys, DETECTION_FIELDS, config)
-    return Conditions(**values)
+    """Each range field drawn uniformly from its (min, max), each from its own key of one split (the
+    detection fields' come last, so the others are a range world's); a pinned one is its value exactly."""
+    names = drawn_fields(config)
+    return Conditions(**_uniform(jax.random.split(key, len(names)), names, config))

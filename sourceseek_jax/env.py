@@ -25,6 +25,17 @@ from sourceseek_jax.sensing import heat_signal
 
 #: Candidate source positions drawn per reset; the first far enough from the start is used.
 _SOURCE_CANDIDATES = 16
+#: The random streams of a reset and of a step, each its own key of one split.  Never a ``fold_in(key, i)``
+#: beside a split of the same key: under jax's threefry ``fold_in(k, i)`` is ``split(k, n)[i]``, so it
+#: would be one of the split's streams.  A split's first keys do not depend on its length, so a stream
+#: added at the end leaves the earlier ones' draws as they were.
+RESET_STREAMS = ("position", "forest", "signal", "heading", "next", "conditions", "belief")
+STEP_STREAMS = ("walk", "signal", "next", "belief")
+
+
+def streams(key: jax.Array, names: tuple[str, ...]) -> dict[str, jax.Array]:
+    """One key per name of ``names``, split from ``key``."""
+    return dict(zip(names, jax.random.split(key, len(names)), strict=True))
 
 #: What ``step`` reports of a world besides its weighted task reward terms (``reward/<name>``).
 OUTCOME_METRICS = (
@@ -173,17 +184,16 @@ class SourceSeekEnv:
     def reset(self, key: jax.Array) -> EnvState:
         """A new world: forest, start and source drawn from ``key``."""
         cfg = self.config
-        k_pos, k_forest, k_signal, k_heading, k_next = jax.random.split(key, 5)
-        # Folded in, not split off, so the other draws are those of a world without ranges.
-        conditions = conditions_lib.draw(jax.random.fold_in(key, 1), cfg)
+        keys = streams(key, RESET_STREAMS)
+        conditions = conditions_lib.draw(keys["conditions"], cfg)
         arena = conditions.arena_size_m
-        start_xy, source_xy = self._sample_positions(k_pos, arena)
-        forest = sample_forest(k_forest, cfg, start_xy, source_xy, arena)
+        start_xy, source_xy = self._sample_positions(keys["position"], arena)
+        forest = sample_forest(keys["forest"], cfg, start_xy, source_xy, arena)
         start = jnp.concatenate([start_xy, jnp.array([cfg.start_altitude_m])])
         source = jnp.concatenate([source_xy, jnp.array([cfg.source_height_m])])
-        sensed = heat_signal(start, source, forest, cfg, conditions, k_signal)
+        sensed = heat_signal(start, source, forest, cfg, conditions, keys["signal"])
         depth = self._depth(start, forest) if cfg.detects else None
-        belief = self._believe(None, jax.random.fold_in(key, 2), start, sensed["signal"], arena, depth)
+        belief = self._believe(None, keys["belief"], start, sensed["signal"], arena, depth)
         horizon = jnp.ceil(cfg.horizon_path_m(sensed["distance_m"]) / cfg.step_length_m)
         history = jnp.full((cfg.history_length,), sensed["signal"])
         no_actions = jnp.full((cfg.history_length,), -1, jnp.int32)
@@ -199,7 +209,7 @@ class SourceSeekEnv:
             conditions=conditions,
             belief=belief,
             source_pos=source,
-            source_heading=jax.random.uniform(k_heading, (), maxval=2 * jnp.pi),
+            source_heading=jax.random.uniform(keys["heading"], (), maxval=2 * jnp.pi),
             start_pos=start,
             signal_history=history,
             action_history=no_actions,
@@ -209,7 +219,7 @@ class SourceSeekEnv:
             path_length_m=jnp.zeros(()),
             distance_m=sensed["distance_m"],
             clearance_m=metrics["clearance_m"],
-            key=k_next,
+            key=keys["next"],
             obs=obs,
             final_obs=obs,
             reward=jnp.zeros(()),
@@ -243,20 +253,20 @@ class SourceSeekEnv:
         """
         cfg = self.config
         action = jnp.asarray(action, jnp.int32)
-        k_walk, k_signal, k_next = jax.random.split(state.key, 3)
+        keys = streams(state.key, STEP_STREAMS)
         prev_pos = state.data.qpos[:3]
         data = self.quadrotor.control_step(state.data, self.action_velocities[action])
         finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
         pos = jnp.where(finite, data.qpos[:3], prev_pos)
         velocity = jnp.where(finite, data.qvel[:3], 0.0)
-        source_pos, source_heading = self._walk_source(state, k_walk)
+        source_pos, source_heading = self._walk_source(state, keys["walk"])
 
         half = state.conditions.arena_size_m / 2
         hit_trunk = trunk_collision(prev_pos, pos, state.forest, cfg.drone_radius_m)
         hit_ground = pos[2] < cfg.drone_radius_m
         out_of_arena = jnp.any(jnp.abs(pos[:2]) > half) | (pos[2] > cfg.ceiling_m)
         collided = (hit_trunk | hit_ground | out_of_arena) & finite
-        sensed = heat_signal(pos, source_pos, state.forest, cfg, state.conditions, k_signal)
+        sensed = heat_signal(pos, source_pos, state.forest, cfg, state.conditions, keys["signal"])
         reached = (sensed["distance_m"] < cfg.goal_radius_m) & finite
         terms = reward_lib.reward_terms(sensed["distance_m"], reached, collided, cfg)
         reward = jnp.where(finite, terms["total"], 0.0)
@@ -267,7 +277,7 @@ class SourceSeekEnv:
         action_history = jnp.concatenate([action[None], state.action_history])[:h]
         depth = self._depth(pos, state.forest) if cfg.detects else None
         belief = self._believe(
-            state.belief, jax.random.fold_in(state.key, 1), pos, sensed["signal"], state.conditions.arena_size_m, depth
+            state.belief, keys["belief"], pos, sensed["signal"], state.conditions.arena_size_m, depth
         )
         obs = self._observe(
             pos, velocity, sensed["signal"], signal_history, action_history, state.forest, belief, half * 2, depth
@@ -310,7 +320,7 @@ class SourceSeekEnv:
             path_length_m=path_length,
             distance_m=sensed["distance_m"],
             clearance_m=free,
-            key=k_next,
+            key=keys["next"],
             obs=obs,
             final_obs=obs,
             reward=reward,

@@ -20,7 +20,7 @@ from tqdm import tqdm
 from sourceseek_jax import hostdevices, observation, pairing
 from sourceseek_jax.agents.policy import FunctionPolicy, Policy, what_it_believes, what_it_sees
 from sourceseek_jax.config import DETECTION_FIELDS, RANGE_FIELDS, EnvConfig
-from sourceseek_jax.env import SourceSeekEnv
+from sourceseek_jax.env import RESET_STREAMS, SourceSeekEnv
 
 #: The key domain of each held-out split.  ``val`` holds the worlds the presets
 #: were tuned on; ``test`` worlds are for the figures that are reported.
@@ -33,6 +33,13 @@ CONDITION_BINS = 3
 def eval_keys(split: str, eval_seed: int, episodes: int) -> jax.Array:
     """Reset keys of the held-out worlds of ``split`` (``val`` or ``test``)."""
     return jax.random.split(jax.random.fold_in(jax.random.key(eval_seed), SPLITS[split]), episodes)
+
+
+def policy_streams(key: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The policy's two streams in the world of reset ``key``: its actions' and its memory's, split from
+    ``key`` past the world's own (``env.RESET_STREAMS``), so no draw of the policy is one of the world's."""
+    keys = jax.random.split(key, len(RESET_STREAMS) + 2)
+    return keys[-2], keys[-1]
 
 
 def rollout(
@@ -58,8 +65,8 @@ def rollout(
     n = keys.shape[0]
     max_steps = env.config.max_episode_steps
     states = jax.vmap(env.reset)(keys)
-    policy_keys = jax.vmap(lambda k: jax.random.fold_in(k, 1))(keys)
-    memory = jax.vmap(policy.init)(jax.vmap(lambda k: jax.random.fold_in(k, 2))(keys))
+    policy_keys, memory_keys = jax.vmap(policy_streams)(keys)
+    memory = jax.vmap(policy.init)(memory_keys)
 
     def per_world(done, x):
         """``done`` (worlds,) shaped to select along ``x``'s leading world axis."""

@@ -152,3 +152,43 @@ def test_clearance_hand_values():
     assert float(clearance(jnp.array([2.5, 0.0, 4.0]), low, cfg, 40.0)) == pytest.approx(3.75)
     gone = trunk.replace(active=jnp.zeros(1, bool))
     assert float(clearance(jnp.array([2.5, 0.0, 4.0]), gone, cfg, 40.0)) == pytest.approx(3.75)
+
+
+def test_each_random_stream_of_a_reset_and_a_step_has_its_own_key(monkeypatch):
+    """The conditions', the start's, the forest's, the sensor's and the filter's draws at reset, and the
+    walk's, the sensor's and the filter's at a step, each read a key of their own (``fold_in(k, i)`` beside
+    ``split(k, n)`` made several one stream), and the held-out rollout's policy keys are none of them."""
+    from sourceseek_jax import conditions, heldout
+    from sourceseek_jax import env as env_module
+
+    config = EnvConfig(
+        num_envs=4, num_trees=4, sensor="detections", observe_position=True, belief_particles=16, history_length=1
+    )
+    world = SourceSeekEnv(config)
+    seen = {}
+
+    def recording(name, function, key_at):
+        def recorded(*args):
+            seen.setdefault(name, []).append(jax.random.key_data(args[key_at]))
+            return function(*args)
+
+        return recorded
+
+    monkeypatch.setattr(conditions, "draw", recording("conditions", conditions.draw, 0))
+    monkeypatch.setattr(env_module, "sample_forest", recording("forest", env_module.sample_forest, 0))
+    monkeypatch.setattr(env_module, "heat_signal", recording("sensor", env_module.heat_signal, 5))
+    monkeypatch.setattr(world, "_believe", recording("filter", world._believe, 1))
+    monkeypatch.setattr(world, "_sample_positions", recording("positions", world._sample_positions, 0))
+    monkeypatch.setattr(world, "_walk_source", recording("walk", world._walk_source, 1))
+
+    def reset_and_step(key):
+        state = world.reset(key)
+        return world.step(state, jnp.int32(HOVER)).key, dict(seen)
+
+    next_key, keys = jax.jit(reset_and_step)(jax.random.key(7))
+    reset_keys = {name: np.asarray(k[0]) for name, k in keys.items() if name != "walk"}
+    step_keys = {name: np.asarray(k[-1]) for name, k in keys.items() if name in ("sensor", "filter", "walk")}
+    assert len(keys["sensor"]) == len(keys["filter"]) == 2  # at reset and at the step
+    everyone = [*reset_keys.values(), *step_keys.values(), np.asarray(jax.random.key_data(next_key))]
+    everyone += [np.asarray(jax.random.key_data(k)) for k in heldout.policy_streams(jax.random.key(7))]
+    assert len({k.tobytes() for k in everyone}) == len(everyone), sorted(reset_keys) + sorted(step_keys)
