@@ -235,6 +235,17 @@ def test_the_sparse_searchers_need_detections():
     assert not names & {"ranging", "gradient", "chemotaxis"}
 
 
+def test_every_searcher_s_filter_is_as_large_as_the_one_the_agent_reads():
+    import dataclasses
+
+    for config, n in ((dataclasses.replace(_SMALL_SPARSE, belief_particles=96), 96), (CFG, 512)):
+        for name, policy in baseline_policies(config).items():
+            memory = policy.init(jax.random.key(0))
+            held = getattr(memory, "filter", memory)
+            if hasattr(held, "belief"):
+                assert held.belief.particles.shape == (n, 2), name
+
+
 def test_holding_altitude_turns_back_only_outside_the_band():
     from sourceseek_jax import steering
 

@@ -505,9 +505,16 @@ def oracle_policy(config: EnvConfig) -> FunctionPolicy:
     return memoryless(act, privileged=True)
 
 
+def searcher_particles(config: EnvConfig) -> int:
+    """The particles of the searchers' filters in worlds of ``config``: as many as the drone's onboard filter
+    (``belief_particles``), so that a searcher and the agent read filters of one size; 512 without one."""
+    return config.belief_particles or 512
+
+
 def baseline_policies(config: EnvConfig, task: EnvConfig | None = None) -> dict[str, FunctionPolicy]:
     """Every classical searcher, by name, for worlds of ``config``; those that model the
-    sensor assume ``task``'s ranges (default: ``config``'s), as ``SourceSeekEnv`` does.
+    sensor assume ``task``'s ranges (default: ``config``'s), as ``SourceSeekEnv`` does, and keep a filter
+    of the onboard one's size (``searcher_particles``).
     ``belief`` only where the drone keeps an onboard filter (``belief_particles`` > 0); the chemotaxis
     searchers, which compare the reading with the previous one in the observation, only where it holds
     one (``history_length`` > 0).  With detections, infotaxis, space-aware infotaxis and the sweep in place
@@ -515,16 +522,17 @@ def baseline_policies(config: EnvConfig, task: EnvConfig | None = None) -> dict[
     remembers = config.history_length > 0
     detects = config.detects
     ranges = not detects  # the searchers that follow or invert the range signal
+    n = searcher_particles(config)
     policies = {
         "random": random_policy(config),
         "chemotaxis": chemotaxis_policy(config) if remembers and ranges else None,
         "chemotaxis_avoid": chemotaxis_policy(config, avoid=True) if remembers and ranges else None,
         "gradient": gradient_policy(config) if ranges else None,
         "ranging": ranging_policy(config) if ranges else None,
-        "particle_filter": particle_filter_policy(config, task=task),
-        "infotaxis": infotaxis_policy(config, task=task) if detects else None,
-        "space_aware_infotaxis": space_aware_infotaxis_policy(config, task=task) if detects else None,
-        "sweep": sweep_policy(config, task=task) if detects else None,
+        "particle_filter": particle_filter_policy(config, n, task=task),
+        "infotaxis": infotaxis_policy(config, n, task=task) if detects else None,
+        "space_aware_infotaxis": space_aware_infotaxis_policy(config, n, task=task) if detects else None,
+        "sweep": sweep_policy(config, n, task=task) if detects else None,
         "belief": belief_policy(config) if config.belief_particles else None,
         "oracle": oracle_policy(config),
     }
