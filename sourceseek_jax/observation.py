@@ -191,8 +191,9 @@ TERMS: tuple[Term, ...] = (
         "probe_gains",
         lambda cfg: 4 if cfg.belief_particles and cfg.belief_steering else 0,
         lambda r, cfg: r.probe_gains,
-        "how much a reading 4 m ahead on each horizontal heading would tell the filter's hypotheses apart "
-        "(0 to 1; with detections, infotaxis's score of the step ahead); with `belief_steering`. The network also "
+        "how much a reading ahead on each horizontal heading would tell the filter's hypotheses apart, 0 to 1 "
+        "(range: 4 m ahead; detections: infotaxis's score of the next step, one step length ahead); with "
+        "`belief_steering`. The network also "
         "reads the guide's action (`sourceseek_jax.guide`): the free horizontal heading that weighs this against "
         "closing the offset (with detections, the best score)",
         "4 or 0",
