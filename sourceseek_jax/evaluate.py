@@ -1,8 +1,8 @@
 """Greedy evaluation on held-out worlds, against the classical searchers.
 
 ``python -m sourceseek_jax.evaluate --run runs/<name> --split test`` restores
-the run's latest checkpoint (``--checkpoint best``: the one of its best
-validation success), flies ``--episodes`` held-out worlds with the
+the run's checkpoint of its best validation success (``--checkpoint latest``:
+its newest; that one where the run never validated), flies ``--episodes`` held-out worlds with the
 greedy agent (each seed of a ``--num-seeds`` run) and with every searcher
 (the same worlds for all), prints a table and writes ``eval.json`` (and, with
 ``--plots``, trajectories.png) into the run directory.  ``--sweep NAME`` flies

@@ -185,9 +185,10 @@ def add_run_flags(parser, split_help: str) -> None:
     parser.add_argument("--run", required=True, help="run directory with checkpoints")
     parser.add_argument(
         "--checkpoint",
-        choices=("latest", "best"),
-        default="latest",
-        help="the newest checkpoint (default), or the one of the epoch with the best validation success",
+        choices=("best", "latest"),
+        default=None,
+        help="the checkpoint of the epoch with the best validation success (default, where the run validated: "
+        "chosen on val worlds), or the newest (default where it never validated)",
     )
     parser.add_argument("--split", choices=tuple(SPLITS), default="val", help=split_help)
     parser.add_argument("--eval-seed", type=int, default=0, help="seed of the held-out worlds (default: 0)")
@@ -214,6 +215,8 @@ def load_checked_run(args):
     run_dir = Path(args.run)
     if not (run_dir / LATEST).is_dir():
         raise UsageError(f"--run {run_dir}: no {LATEST} directory there")
+    if args.checkpoint is None:  # the agent the run stands for: its best on val where it validated
+        args.checkpoint = "best" if (run_dir / BEST).is_dir() else "latest"
     if args.checkpoint == "best" and not (run_dir / BEST).is_dir():
         raise UsageError(f"--checkpoint best: {run_dir} has no {BEST}/ (it never validated: --eval-every 0)")
     run = runs.load_run(run_dir, best=args.checkpoint == "best")

@@ -23,7 +23,11 @@ def test_eval_json_schema(tiny_run, tmp_path, capsys):
     report = json.loads((tmp_path / "r" / "eval.json").read_text())
     assert report["schema_version"] == 3 and report["episodes"] == 20
     assert report["split"] == "test" and report["num_seeds"] == 1
-    assert report["checkpoint"] == "latest" and report["checkpoint_epoch"] == 4
+    # The agent the run stands for: its best validation's checkpoint (the first of equals), not its newest.
+    validated = [r for r in map(json.loads, (tmp_path / "r" / "metrics.jsonl").read_text().splitlines())
+                 if "val_success_rate" in r]  # fmt: skip
+    best_epoch = max(validated, key=lambda r: float(np.mean(r["val_success_rate"])))["epoch"]
+    assert report["checkpoint"] == "best" and report["checkpoint_epoch"] == best_epoch
     assert report["env_overrides"] == {"num_trees": 5}
     # The greedy action is the network's argmax, and evaluate says so.
     assert report["agent_choice"] == "the Q-network's argmax alone"
@@ -286,6 +290,11 @@ def test_best_of_a_run_that_never_validated_is_one_line_and_exit_2(tiny_run, tmp
     assert evaluate.main(["--run", str(tmp_path / "r"), "--checkpoint", "best"]) == 2
     assert "--checkpoint best" in the_error_line(capsys, "evaluate")
     assert not (tmp_path / "r" / "best").exists() and not (tmp_path / "r" / "eval.json").exists()
+    # Asked for none, such a run flies its newest.
+    argv = ["--run", str(tmp_path / "r"), "--episodes", "20", "--num-trees", "5", "--split", "test", "--no-progress"]
+    assert evaluate.main([*argv, "--policies", "agent"]) == 0
+    report = json.loads((tmp_path / "r" / "eval.json").read_text())
+    assert report["checkpoint"] == "latest" and report["checkpoint_epoch"] == 4
 
 
 def test_the_hardest_corner_is_every_range_at_its_hard_end():
