@@ -42,6 +42,23 @@ def policy_streams(key: jax.Array) -> tuple[jax.Array, jax.Array]:
     return keys[-2], keys[-1]
 
 
+#: ``belief_near_person``'s reach around the person, m.
+NEAR_PERSON_M = 10.0
+
+
+def belief_near_person(policy: Policy, memory, states) -> jax.Array:
+    """(worlds,) the weight the policy's belief (``what_it_believes``) puts within ``NEAR_PERSON_M`` of where
+    the person is in ``states``: near 1 where the filter holds them, near 0 where it lost them; NaN for a
+    policy that says no belief."""
+    seen = jax.vmap(lambda m, s: what_it_believes(policy, m, s))(memory, states)
+    if seen is None:
+        return jnp.full(states.step_count.shape, jnp.nan)
+    particles, weights = seen
+    near = jnp.linalg.norm(particles - states.source_pos[:, None, :2], axis=-1) < NEAR_PERSON_M
+    held = jnp.sum(weights, axis=-1) > 0  # a policy among several that says none has weights 0 (``_switched``)
+    return jnp.where(held, jnp.sum(jnp.where(near, weights, 0.0), axis=-1), jnp.nan)
+
+
 def rollout(
     env: SourceSeekEnv, policy: Policy, keys: jax.Array, record_path: bool = False, record_belief: bool = False
 ):
@@ -49,7 +66,9 @@ def rollout(
 
     Returns:
       Dict of per-world arrays: ``outcome`` (0 success, 1 collision, 2 timeout),
-      ``steps``, ``path_length_m``, ``start_distance_m``, the world's draw of
+      ``steps``, ``path_length_m``, ``start_distance_m``, at the end the distance to
+      the person (``final_distance_m``) and the belief's weight near them
+      (``belief_near_person``), the world's draw of
       each range field (``conditions/<field>``); with ``record_path``
       also, for the reset and every step (T = max_episode_steps + 1),
       ``positions`` (T, worlds, 3) and ``attitude`` (T, worlds, 4, the
@@ -104,7 +123,7 @@ def rollout(
             return (new_states, memory, done_next), (trace(new_states, done), beliefs)
 
         first = trace(states, jnp.zeros(n, bool))
-        (states, _, _), (steps, beliefs) = jax.lax.scan(
+        (states, memory, _), (steps, beliefs) = jax.lax.scan(
             body, (states, memory, jnp.zeros(n, bool)), jnp.arange(max_steps)
         )
         recorded = [jnp.concatenate([a[None], b], axis=0) for a, b in zip(first, steps, strict=True)]
@@ -121,7 +140,7 @@ def rollout(
             states, memory, done = advance(states, memory, done, t)
             return states, memory, done, t + 1
 
-        states, _, _, _ = jax.lax.while_loop(cond, body, (states, memory, jnp.zeros(n, bool), jnp.int32(0)))
+        states, memory, _, _ = jax.lax.while_loop(cond, body, (states, memory, jnp.zeros(n, bool), jnp.int32(0)))
     m = states.metrics
     outcome = jnp.where(m["success"] > 0, 0, jnp.where(states.terminated, 1, 2))
     out = {
@@ -132,6 +151,8 @@ def rollout(
         "hit_ground": m["hit_ground"],
         "out_of_arena": m["out_of_arena"],
         **start,
+        "final_distance_m": states.distance_m,
+        "belief_near_person": belief_near_person(policy, memory, states),
     }
     drawn = {k: getattr(states.conditions, k) for k in RANGE_FIELDS + DETECTION_FIELDS}
     out.update({f"conditions/{k}": v for k, v in drawn.items() if v is not None})

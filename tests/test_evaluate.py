@@ -52,6 +52,13 @@ def test_eval_json_schema(tiny_run, tmp_path, capsys):
         assert len(worlds["outcome"]) == len(worlds["steps"]) == len(worlds["start_distance_m"]) == 20
         assert worlds["outcome"].count("found") / 20 == pytest.approx(row["success_rate"])
         assert worlds["outcome"].count("crashed") / 20 == pytest.approx(row["collision_rate"])
+        # Where each search ended, and the world it was: a found world ended within the goal radius.
+        for outcome, distance in zip(worlds["outcome"], worlds["final_distance_m"], strict=True):
+            assert distance >= 0 and (outcome != "found" or distance < 2.0)
+        assert len(worlds["conditions/arena_size_m"]) == 20
+    for name in ("particle_filter", "random"):
+        near = report["policies"][name]["per_world"]["belief_near_person"]
+        assert all(0 <= v <= 1 + 1e-5 for v in near) if name == "particle_filter" else near == [None] * 20, (name, near)
         assert len(row["found_by"]["found_share"]) == len(evaluate.DEADLINES_S)
         assert row["found_by"]["found_share"][-1] <= row["success_rate"]
     # The same worlds for every policy: the same start distances.

@@ -82,3 +82,10 @@ def test_per_world_names_the_outcomes_in_world_order():
                                 "start_distance_m": np.array([1.23456, 2.0, 3.0])})  # fmt: skip
     assert record == {"outcome": ["timed_out", "found", "crashed"], "steps": [9, 4, 2],
                       "start_distance_m": [1.235, 2.0, 3.0]}  # fmt: skip
+    # With where each ended, the belief near the person (none said: None) and the world's draws.
+    more = {"final_distance_m": np.array([30.123456, 1.5, 4.0]), "belief_near_person": np.array([0.25, np.nan, 1.0]),
+            "conditions/detect_p0": np.float32([0.6, 0.7, 0.9])}  # fmt: skip
+    record = pairing.per_world({"outcome": np.array([2, 0, 1]), "steps": np.array([9, 4, 2]),
+                                "start_distance_m": np.array([1.0, 2.0, 3.0]), **more})  # fmt: skip
+    assert record["final_distance_m"] == [30.1235, 1.5, 4.0] and record["belief_near_person"] == [0.25, None, 1.0]
+    assert record["conditions/detect_p0"] == [0.6, 0.7, 0.9]
