@@ -118,7 +118,7 @@ class Checkpointer:
       run_dir: the run directory.
       keep: checkpoints kept (older ones are deleted).
       folder: ``LATEST`` (every ``--checkpoint-every-epochs``) or ``BEST``
-        (the epoch of the best validation success so far, one kept).
+        (the epoch of the best validation so far, by its search steps, one kept).
     """
 
     def __init__(self, run_dir: str | Path, keep: int = 3, folder: str = LATEST):

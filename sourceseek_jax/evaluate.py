@@ -1,7 +1,7 @@
 """Greedy evaluation on held-out worlds, against the classical searchers.
 
 ``python -m sourceseek_jax.evaluate --run runs/<name> --split test`` restores
-the run's checkpoint of its best validation success (``--checkpoint latest``:
+the run's checkpoint of its best validation (``--checkpoint latest``:
 its newest; that one where the run never validated), flies ``--episodes`` held-out worlds with the
 greedy agent (each seed of a ``--num-seeds`` run) and with every searcher
 (the same worlds for all), prints a table and writes ``eval.json`` (and, with

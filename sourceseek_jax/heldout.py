@@ -66,7 +66,7 @@ def rollout(
 
     Returns:
       Dict of per-world arrays: ``outcome`` (0 success, 1 collision, 2 timeout),
-      ``steps``, ``path_length_m``, ``start_distance_m``, at the end the distance to
+      ``steps``, the episode's step limit ``cap``, ``path_length_m``, ``start_distance_m``, at the end the distance to
       the person (``final_distance_m``) and the belief's weight near them
       (``belief_near_person``), the world's draw of
       each range field (``conditions/<field>``); with ``record_path``
@@ -146,6 +146,7 @@ def rollout(
     out = {
         "outcome": outcome,
         "steps": states.step_count,
+        "cap": states.max_steps,
         "path_length_m": states.path_length_m,
         "hit_trunk": m["hit_trunk"],
         "hit_ground": m["hit_ground"],

@@ -187,7 +187,7 @@ def add_run_flags(parser, split_help: str) -> None:
         "--checkpoint",
         choices=("best", "latest"),
         default=None,
-        help="the checkpoint of the epoch with the best validation success (default, where the run validated: "
+        help="the checkpoint of the epoch with the best validation, the fewest search steps (default, where the run validated: "
         "chosen on val worlds), or the newest (default where it never validated)",
     )
     parser.add_argument("--split", choices=tuple(SPLITS), default="val", help=split_help)

@@ -186,7 +186,7 @@ def load_run(
 ) -> Run:
     """Loads ``run_dir``: its config, a trainer (over ``mesh``) and its newest intact checkpoint (or ``epoch``'s).
 
-    With ``best``, the checkpoint of the epoch with the best validation success instead.
+    With ``best``, the checkpoint of the epoch with the best validation (the fewest search steps) instead.
 
     Raises:
       UsageError: not a run directory, or its config.json cannot be read.

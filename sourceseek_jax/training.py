@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import json
+import math
 import os
 import time
 from pathlib import Path
@@ -52,7 +53,9 @@ def _value(x):
 
 @functools.lru_cache(maxsize=8)
 def make_validation(trainer: Trainer):
-    """The learning curve's measurement, compiled once: ``params -> (success rate, collision rate)``.
+    """The learning curve's measurement, compiled once: ``params -> (success rate, collision rate, search
+    steps)``, the last the mean over the worlds of the steps to find the person, a search not found
+    (given up or crashed) counting its world's whole step limit: what the best checkpoint is chosen by.
 
     The greedy agent flies the first ``eval_episodes`` worlds of the ``val``
     split (eval seed 0), the same worlds every time and the same ones
@@ -67,8 +70,10 @@ def make_validation(trainer: Trainer):
         keys = eval_keys("val", 0, episodes)
         if mesh is not None and episodes % mesh.size == 0:
             keys = jax.lax.with_sharding_constraint(keys, NamedSharding(mesh, P(WORLDS)))
-        outcome = rollout(trainer.env, trainer.policy(params), keys)["outcome"]
-        return jnp.mean(outcome == 0), jnp.mean(outcome == 1)
+        flown = rollout(trainer.env, trainer.policy(params), keys)
+        outcome = flown["outcome"]
+        search_steps = jnp.where(outcome == 0, flown["steps"], flown["cap"])
+        return jnp.mean(outcome == 0), jnp.mean(outcome == 1), jnp.mean(search_steps.astype(jnp.float32))
 
     fn = rates if cfg.train.num_seeds == 1 else jax.vmap(rates)
     options = hostdevices.compiler_options() or None
@@ -80,10 +85,11 @@ def make_validation(trainer: Trainer):
 def validation_record(validate, params) -> dict:
     """The ``val_*`` fields of an epoch's line of metrics.jsonl."""
     t0 = time.perf_counter()
-    success, collision = jax.device_get(validate(params))
+    success, collision, search_steps = jax.device_get(validate(params))
     return {
         "val_success_rate": _value(success),
         "val_collision_rate": _value(collision),
+        "val_search_steps": _value(search_steps),
         "val_time_s": round(time.perf_counter() - t0, 3),
     }
 
@@ -263,14 +269,14 @@ def _loop(
     ``unix_time_s`` and, every ``eval_every_epochs``, the validation rates;
     checkpoints every ``checkpoint_every_epochs``, at the end, on a Ctrl-C
     and on reaching the target.  ``checkpointers`` is (those, the best's or None): a validation
-    success above every earlier one of the run (with ``--num-seeds``, their
-    mean) also saves the carry as the best.  A non-finite epoch is neither
+    whose search steps (``make_validation``: finding more people, and sooner) are fewer than every
+    earlier one's of the run (with ``--num-seeds``, their mean) also saves the carry as the best.  A non-finite epoch is neither
     logged nor saved.
     """
     cfg = trainer.config.train
     checkpointer, best = checkpointers
-    best_val = max((float(np.mean(r["val_success_rate"])) for r in read_metrics(log_path) if "val_success_rate" in r),
-                   default=-1.0)  # fmt: skip
+    best_val = min((float(np.mean(r["val_search_steps"])) for r in read_metrics(log_path) if "val_search_steps" in r),
+                   default=math.inf)  # fmt: skip
     resumed_at = epoch * cfg.iterations_per_epoch * trainer.config.env.num_envs * cfg.num_seeds
     board = TensorBoard(log_path.parent, resumed_at or None) if distributed.is_primary() else None
     validate = make_validation(trainer) if cfg.eval_every_epochs else None
@@ -291,9 +297,10 @@ def _loop(
                     record.update(validation_record(validate, carry.train.params))
                     last_val = record["val_success_rate"]
                     # Process 0's log decides, so every process saves (orbax's save is collective) or none.
-                    improved = distributed.is_primary() and float(np.mean(last_val)) > best_val
+                    search_steps = float(np.mean(record["val_search_steps"]))
+                    improved = distributed.is_primary() and search_steps < best_val
                     if best is not None and distributed.any_process(improved):
-                        best_val = float(np.mean(last_val))
+                        best_val = search_steps
                         best.save(epoch, carry)
                     # The rates are replicated, so every process stops after the same epoch.
                     if 0 < cfg.target_success <= float(np.mean(last_val)):

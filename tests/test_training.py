@@ -60,9 +60,11 @@ def test_run_directory_contents(tiny_run):
     cfg = runs.load_run_config(tiny_run)
     assert rows[-1]["env_steps"] == 4 * cfg.train.iterations_per_epoch * cfg.env.num_envs
     assert Checkpointer(tiny_run).latest_epoch() == 4
-    # The carry of the best validation is kept apart: the first epoch with the highest success.
-    val = {r["epoch"]: r["val_success_rate"] for r in rows if "val_success_rate" in r}
-    best_epoch = max(val, key=lambda e: (val[e], -e))
+    # The carry of the best validation is kept apart: the first epoch with the fewest search steps (each
+    # world's steps to find, a world not found counting its step limit), between 1 and the longest limit.
+    val = {r["epoch"]: r["val_search_steps"] for r in rows if "val_search_steps" in r}
+    assert all(1 <= v <= cfg.env.max_episode_steps for v in val.values())
+    best_epoch = min(val, key=lambda e: (val[e], e))
     assert Checkpointer(tiny_run, keep=1, folder=BEST).epochs() == [best_epoch]
     assert runs.load_run(tiny_run, best=True).epoch == best_epoch
 
@@ -124,9 +126,13 @@ def test_the_learning_curve_is_the_greedy_agent_on_the_first_validation_worlds()
     config = Config(env=env, train=TrainConfig(replay_capacity=256, batch_size=16, hidden=(32, 16), eval_episodes=64))
     trainer = make_train(config, make_mesh(2))
     params = jax.jit(trainer.init)(trainer.root_key()).train.params
-    success, collision = (float(x) for x in make_validation(trainer)(params))
+    success, collision, search_steps = (float(x) for x in make_validation(trainer)(params))
     row = evaluate_policies(env, {"agent": make_policy(trainer.network, params)}, 64, eval_seed=0, split="val")["agent"]
     assert (success, collision) == (row["success_rate"], row["collision_rate"])
+    # Steps to find over every world, one not found counting its step limit (the same worlds' records).
+    worlds = row["per_world"]
+    caps = [25 if outcome != "found" else steps for outcome, steps in zip(worlds["outcome"], worlds["steps"])]
+    assert search_steps == pytest.approx(np.mean(caps), rel=1e-5)
     assert 0 < collision < 1
 
 
@@ -186,7 +192,7 @@ def test_a_target_validation_success_stops_the_run_with_a_checkpoint(tmp_path, m
     quiet = {k: np.float32(0) for k in ("episodes", "return_sum", "successes", "collisions", "q_mean", "nonfinite")}
     unchanged = lambda self, run_epoch, carry: lambda c: (c, {**quiet, "loss": np.float32(0.1)})  # noqa: E731
     monkeypatch.setattr(Placement, "compile_epoch", unchanged)
-    rates = iter([(0.5, 0.1), (0.97, 0.0), (1.0, 0.0)])
+    rates = iter([(0.5, 0.1, 30.0), (0.97, 0.0, 20.0), (1.0, 0.0, 18.0)])
     monkeypatch.setattr(training, "make_validation", lambda trainer: lambda params: next(rates))
     argv = TINY_ARGV + ["--epochs", "8", "--eval-every", "2", "--checkpoint-every-epochs", "10"]
     config, args = cli.parse_args(argv + ["--target-success", "0.95", "--runs-dir", str(tmp_path), "--run-name", "t"])
