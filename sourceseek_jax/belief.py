@@ -12,13 +12,8 @@ With the ``detections`` sensor (``EnvConfig.sensor``) the same filter holds a
 prior over the whole search area before the first reading and weights each
 reading by its Bernoulli likelihood, so that every miss is evidence too: a
 particle the drone would have seen loses weight.  What it would have seen comes
-from the depth ring it reads, and beyond the ring from the forest's density
-(``visible``).  A world's detection chance at the person, detection length and
-false-alarm rate stay fixed for its whole search, so each hypothesis carries
-its own three (``Belief.sensing``), drawn from the task's ranges and resampled
-with its position: the filter learns the world's detection curve as it learns
-where the person is.  Its choice of heading is then infotaxis's
-(``expected_entropies``, ``probe_gains``).
+from the depth ring it reads (``visible``).  Its choice of heading is then
+infotaxis's (``expected_entropies``, ``probe_gains``).
 """
 
 from __future__ import annotations
@@ -31,14 +26,8 @@ import jax.numpy as jnp
 from flax import struct
 
 from sourceseek_jax.actions import DIRECTIONS, HORIZONTAL
-from sourceseek_jax.config import EnvConfig
-from sourceseek_jax.sensing import (
-    detection_chance,
-    detection_probability,
-    horizontal_range,
-    signal_range,
-    signal_strength,
-)
+from sourceseek_jax.config import EnvConfig, spawn_bound
+from sourceseek_jax.sensing import detection_chance, horizontal_range, signal_range, signal_strength
 
 #: Least std of the log-signal residual the filter assumes: it also absorbs
 #: position and altitude errors, and keeps the weights of an ideal sensor from
@@ -69,11 +58,9 @@ LOOKAHEAD_M = 4.0
 #: Detections: most std of the jitter after resampling, m.  A hit leaves a belief as wide as the detection
 #: length (metres, not the range sensor's centimetres), which a few copies of particles cannot fill.
 DETECTION_JITTER_M = 1.0
-#: Detections: the std of the jitter of each hypothesis's sensing after resampling, as a share of the
-#: task's range of it (as the walk's steps are jittered), so copies of one hypothesis do not stay one.
-SENSING_JITTER_SHARE = 0.02
-#: ``Belief.sensing``'s columns.
-SENSING_FIELDS = ("detect_p0", "detect_length_m", "false_alarm_rate")
+#: Detections: the points of the midpoint rule over the task's detection lengths that the likelihood
+#: averages over (the world's own draw is not known).
+LENGTH_POINTS = 4
 
 
 def sensor_log_likelihood(log_signal: jax.Array, predicted: jax.Array, noise_std, attenuation: float) -> jax.Array:
@@ -134,76 +121,57 @@ class SensorModel:
     attenuation: float  # signal factor per trunk
     step_m: tuple[float, float]  # the source's least and most walk per control step, m
     config: EnvConfig  # gain, offset, the source's height and its turning; which sensor
-    #: Detections: the task's ranges of (``SENSING_FIELDS``), from which each hypothesis draws its own.
-    sensing_ranges: tuple[tuple[float, float], ...] = ()
-    #: Detections: beyond the depth ring, the rate per metre at which a line of sight meets a trunk.
-    sight_loss_per_m: float = 0.0
+    detect_p0: float = 0.0  # detections: the mean chance at the person
+    detect_lengths_m: tuple[float, ...] = ()  # detections: the lengths whose chances the likelihood averages
+    false_alarm_rate: float = 0.0  # detections: the mean chance of a false alarm
 
     @classmethod
     def of(cls, config: EnvConfig) -> SensorModel:
         """The worst case of the task's noise and dimming; the walk's whole speed range, one speed per particle.
 
-        With detections, the task's ranges of the detection chance at the person, the detection length and
-        the false-alarm rate (each hypothesis holds its own draw), and the forest's density of trunks: a
-        line of sight of length L beyond what the ring sees stays open with chance exp(-L 2 r n / A), r the
-        trunks' mean radius, n of them in the largest arena of area A, as the task scatters them."""
+        With detections, the chance of a detection averaged over the task's ranges: ``detect_p0``'s and
+        ``false_alarm_rate``'s means, and the detection length's ``LENGTH_POINTS``-point midpoint rule."""
         lo, hi = config.source_speed_mps
-        radius = (config.tree_radius_min_m + config.tree_radius_max_m) / 2
+        short, long = config.detect_length_m
         return cls(
             noise_std=math.hypot(config.signal_noise_std[1], NOISE_FLOOR),
             attenuation=config.los_attenuation[0],
             step_m=(lo * config.control_period_s, hi * config.control_period_s),
             config=config,
-            sensing_ranges=tuple(tuple(getattr(config, name)) for name in SENSING_FIELDS),
-            sight_loss_per_m=2 * radius * config.num_trees / config.largest_arena_m**2,
+            detect_p0=sum(config.detect_p0) / 2,
+            detect_lengths_m=tuple(short + (long - short) * (i + 0.5) / LENGTH_POINTS for i in range(LENGTH_POINTS)),
+            false_alarm_rate=sum(config.false_alarm_rate) / 2,
         )
-
-    def mean_sensing(self) -> jax.Array:
-        """(3,) the middle of each of ``sensing_ranges``: the sensing of a belief that holds none per hypothesis."""
-        return jnp.asarray([(lo + hi) / 2 for lo, hi in self.sensing_ranges], jnp.float32)
 
     @property
     def detects(self) -> bool:
         return self.config.detects
 
 
-def visible(particles: jax.Array, pos: jax.Array, depth_m: jax.Array | None, model: SensorModel) -> jax.Array:
-    """(N,) the chance that the drone at ``pos`` (2,) would see each hypothesis of ``particles`` (N, 2), as far
-    as its depth ring ``depth_m`` (A E,) in metres tells: 0 behind the first trunk the ring sees in their
-    azimuth sector, 1 before it; in a sector the ring sees clear, 1 within its range and beyond it
-    ``exp(-sight_loss_per_m (d - range))``, the chance that the forest's trunks leave the rest of the line
-    open.  ``depth_m`` None: all 1."""
+def visible(particles: jax.Array, pos: jax.Array, depth_m: jax.Array | None, config: EnvConfig) -> jax.Array:
+    """(N,) bool: which hypotheses ``particles`` (N, 2) the drone at ``pos`` (2,) would see, as far as its
+    depth ring ``depth_m`` (A E,) in metres tells: those nearer than the first trunk in their azimuth
+    sector, and every one in a sector the ring sees clear (it does not know the trunks beyond its range).
+    ``depth_m`` None: all."""
     if depth_m is None:
-        return jnp.ones(particles.shape[:1])
-    config = model.config
+        return jnp.ones(particles.shape[:1], bool)
     azimuths = config.depth_azimuths
     ring = depth_m.reshape(azimuths, config.depth_elevations)[:, config.depth_elevations // 2]
     offset = particles - pos
     turn = jnp.arctan2(offset[:, 1], offset[:, 0]) / (2 * jnp.pi)
     sector = jnp.mod(jnp.round(turn * azimuths).astype(jnp.int32), azimuths)
-    reach = config.depth_max_range_m
-    blocked_at = jnp.where(ring < reach, ring, jnp.inf)[sector]
-    distance = jnp.linalg.norm(offset, axis=-1)
-    beyond = jnp.exp(-model.sight_loss_per_m * jnp.maximum(distance - reach, 0.0))
-    return jnp.where(distance < blocked_at, beyond, 0.0)
+    blocked_at = jnp.where(ring < config.depth_max_range_m, ring, jnp.inf)[sector]
+    return jnp.linalg.norm(offset, axis=-1) < blocked_at
 
 
-def hit_chances(
-    particles: jax.Array,
-    pos: jax.Array,
-    altitude: jax.Array,
-    seen: jax.Array,
-    model: SensorModel,
-    sensing: jax.Array | None = None,
-):
+def hit_chances(particles: jax.Array, pos: jax.Array, altitude: jax.Array, seen: jax.Array, model: SensorModel):
     """(N,) the chance of a detection at ``pos`` (2,) and ``altitude`` were the person at each of
-    ``particles`` (N, 2), where ``seen`` (N,) is the chance they would be in sight: each hypothesis's own
-    detection curve and false alarms (``sensing`` (N, 3), ``SENSING_FIELDS``; None: the middle of the task's
-    ranges), as the world's sensor draws them (``sensing.detection_probability``, ``detection_chance``)."""
+    ``particles`` (N, 2), where ``seen`` (N,) says they would be in sight: the model's chance averaged
+    over its detection lengths, with false alarms (``sensing.detection_chance``)."""
     cfg = model.config
-    p0, length, false_alarm = (model.mean_sensing() if sensing is None else sensing).T
     d = jnp.sqrt(jnp.sum((particles - pos) ** 2, axis=-1) + (altitude - cfg.source_height_m) ** 2)
-    return detection_chance(detection_probability(d, p0, length), seen, false_alarm)
+    close = model.detect_p0 * sum(jnp.exp(-d / length) for length in model.detect_lengths_m) / LENGTH_POINTS
+    return detection_chance(close, seen, model.false_alarm_rate)
 
 
 def detection_log_likelihood(detected: jax.Array, chance: jax.Array) -> jax.Array:
@@ -231,7 +199,7 @@ def lookahead_outcomes(
     cfg = model.config
     ahead = pos + ahead_m * jnp.asarray(DIRECTIONS[HORIZONTAL, :2])  # (4, 2)
     weights = jnp.exp(belief.log_weights)
-    seen = visible(belief.particles, pos, depth_m, model)
+    seen = visible(belief.particles, pos, depth_m, cfg)
 
     def one(at):
         d = jnp.sqrt(jnp.sum((belief.particles - at) ** 2, axis=-1) + (altitude - cfg.source_height_m) ** 2)
@@ -239,7 +207,7 @@ def lookahead_outcomes(
         found = jnp.sum(jnp.where(inside, weights, 0.0))
         rest = jnp.where(inside, 0.0, weights)
         rest = rest / jnp.maximum(jnp.sum(rest), 1e-30)
-        chance = hit_chances(belief.particles, at, altitude, seen, model, belief.sensing)
+        chance = hit_chances(belief.particles, at, altitude, seen, model)
         hit = rest @ chance
         after = jnp.stack([rest * (1 - chance) / jnp.maximum(1 - hit, 1e-30), rest * chance / jnp.maximum(hit, 1e-30)])
         return found, hit, after
@@ -256,35 +224,19 @@ def expected_entropies(outcomes: dict[str, jax.Array]) -> jax.Array:
     return (1 - outcomes["found"]) * expected
 
 
-def cell_entropy_bits(particles: jax.Array, weights: jax.Array, bound: jax.Array, cell_m: float) -> jax.Array:
-    """(...) the entropy, bits, of the belief ``weights`` (..., N) over ``particles`` (N, 2) binned into the
-    square cells of side ``cell_m`` that tile the search area ``[-bound, bound]^2``: the entropy of the
-    belief over the world's own cells, as a grid filter holds it.  Two hypotheses in one cell count as one;
-    after a resampling (equal weights) a tight cloud has less than a wide one."""
-    ij = jnp.floor((particles + bound) / cell_m).astype(jnp.int32)
-    cell = ij[:, 0] * (1 << 15) + ij[:, 1]  # distinct for every cell of a side under 2^15 cells
-    order = jnp.argsort(cell)
-    sorted_cell = cell[order]
-    # Each particle's rank among the distinct cells, in sorted order: the cells' weights by one scatter.
-    rank = jnp.cumsum(
-        jnp.concatenate([jnp.zeros(1, jnp.int32), (sorted_cell[1:] != sorted_cell[:-1]).astype(jnp.int32)])
-    )
-    per_cell = jnp.zeros(weights.shape).at[..., rank].add(weights[..., order])
-    return entropy_bits(per_cell)
-
-
-def space_aware_values(
-    belief: Belief, outcomes: dict[str, jax.Array], model: SensorModel, bound: jax.Array
-) -> jax.Array:
+def space_aware_values(belief: Belief, outcomes: dict[str, jax.Array], model: SensorModel) -> jax.Array:
     """(4,) space-aware infotaxis's cost of each heading (Loisy & Eloy 2022): the expectation over the
     next reading of ``log2(D + 2^(H - 1) - 1/2)``, the end of the search counting as 0, with ``D`` the
-    belief's mean Manhattan distance from the position ahead, in steps of flight, and ``H`` its entropy over
-    the cells of one step's side that tile the world's search area ``[-bound, bound]^2``
-    (``cell_entropy_bits``)."""
-    step = model.config.step_length_m
+    belief's mean Manhattan distance from the position ahead and ``H`` its entropy, both in steps of
+    flight: the entropy is the particles' plus the bits of the search area's cells of one step per
+    particle, so that the prior's ``2^H`` is the area's cell count."""
+    cfg = model.config
+    step = cfg.step_length_m
     manhattan = jnp.sum(jnp.abs(belief.particles[None] - outcomes["ahead"][:, None]), axis=-1) / step  # (4, N)
     distance = jnp.einsum("kon,kn->ko", outcomes["weights"], manhattan)  # (4, 2)
-    entropy = cell_entropy_bits(belief.particles, outcomes["weights"], bound, step)
+    area = (2 * spawn_bound(cfg.largest_arena_m)) ** 2
+    cells_bits = math.log2(area / (step**2 * belief.particles.shape[0]))
+    entropy = entropy_bits(outcomes["weights"]) + cells_bits
     value = distance + 2 ** (entropy - 1) - 0.5
     value = jnp.log2(jnp.maximum(value, 1.0))
     expected = (1 - outcomes["hit"]) * value[:, 0] + outcomes["hit"] * value[:, 1]
@@ -306,22 +258,16 @@ class Belief:
     count: jax.Array  # () int32 readings so far
     heading: jax.Array  # (N,) each hypothesis's walking heading, radians
     step: jax.Array  # (N,) each hypothesis's walk per control step, m
-    #: (N, 3) detections: each hypothesis's detection chance at the person, detection length (m) and
-    #: false-alarm rate (``SENSING_FIELDS``); None with range, or for the middle of the task's ranges.
-    sensing: jax.Array | None = None
 
 
-def empty(num_particles: int, model: SensorModel | None = None) -> Belief:
-    """A belief before the first reading (``update`` seeds it from that reading); with a detections
-    ``model``, room for each hypothesis's sensing."""
-    detects = model is not None and model.detects
+def empty(num_particles: int) -> Belief:
+    """A belief before the first reading (``update`` seeds it from that reading)."""
     return Belief(
         particles=jnp.zeros((num_particles, 2)),
         log_weights=jnp.full(num_particles, -jnp.log(num_particles)),
         count=jnp.zeros((), jnp.int32),
         heading=jnp.zeros(num_particles),
         step=jnp.zeros(num_particles),
-        sensing=jnp.zeros((num_particles, len(SENSING_FIELDS))) if detects else None,
     )
 
 
@@ -457,12 +403,12 @@ def seed(
     """
     if model.detects:
         _needs_bound(bound, model)
-        _, uniform = _draws(key, 0, PRIOR_UNIFORMS * num_particles)
-        particles, heading, step, sensing = prior(uniform.reshape(PRIOR_UNIFORMS, -1), bound, model)
-        seen = visible(particles, pos, depth_m, model)
-        log_weights = detection_log_likelihood(signal, hit_chances(particles, pos, altitude, seen, model, sensing))
+        _, uniform = _draws(key, 0, 4 * num_particles)
+        particles, heading, step = prior(uniform.reshape(4, -1), bound, model)
+        seen = visible(particles, pos, depth_m, model.config)
+        log_weights = detection_log_likelihood(signal, hit_chances(particles, pos, altitude, seen, model))
         log_weights = log_weights - jax.nn.logsumexp(log_weights)
-        return Belief(particles, log_weights, jnp.ones((), jnp.int32), heading, step, sensing)
+        return Belief(particles, log_weights, jnp.ones((), jnp.int32), heading, step)
     log_signal = jnp.log(jnp.maximum(signal, 1e-9))
     normal, uniform = _draws(key, num_particles, SEED_UNIFORMS * num_particles)
     particles, heading, step = _seeded(normal, uniform.reshape(SEED_UNIFORMS, -1), log_signal, pos, altitude, model)
@@ -470,38 +416,27 @@ def seed(
     return Belief(particles, log_weights, jnp.ones((), jnp.int32), heading, step)
 
 
-#: Uniform draws per hypothesis of the detections prior: x, y, the walking heading, the step and the
-#: three of its sensing (``SENSING_FIELDS``).
-PRIOR_UNIFORMS = 4 + len(SENSING_FIELDS)
-
-
 def prior(uniform: jax.Array, bound: jax.Array, model: SensorModel):
     """(n, 2) hypotheses uniform over the search area ``[-bound, bound]^2``, with walking headings and
-    steps (n,) each (zeros for a standing source) and their sensing (n, 3), each uniform over the task's
-    range of it (``SensorModel.sensing_ranges``), from ``uniform`` (``PRIOR_UNIFORMS``, n) draws in [0, 1)."""
-    x, y, heading, step = uniform[:4]
+    steps (n,) each (zeros for a standing source), from ``uniform`` (4, n) draws in [0, 1)."""
+    x, y, heading, step = uniform
     particles = bound * (2 * jnp.stack([x, y], axis=-1) - 1)
-    sensing = jnp.stack([lo + (hi - lo) * u for (lo, hi), u in zip(model.sensing_ranges, uniform[4:], strict=True)], -1)
     if not model.step_m[1] > 0:
-        return particles, jnp.zeros_like(x), jnp.zeros_like(x), sensing
+        return particles, jnp.zeros_like(x), jnp.zeros_like(x)
     lo, hi = model.step_m
-    return particles, 2 * jnp.pi * heading, lo + (hi - lo) * step, sensing
-
-
-#: Uniform draws per fresh hypothesis of a detections resampling: the prior's and the angle of one near
-#: the drone.
-FRESH_UNIFORMS = PRIOR_UNIFORMS + 1
+    return particles, 2 * jnp.pi * heading, lo + (hi - lo) * step
 
 
 def _fresh_after_detection(uniform, detected, pos, bound, model: SensorModel):
     """``prior``'s hypotheses after a miss; after a detection, near ``pos``: at a distance of two
-    exponentials of each one's detection length (the shape of the chance's pull over the plane), clipped
-    to the search area.  From ``uniform`` (``FRESH_UNIFORMS``, n) draws."""
-    particles, heading, step, sensing = prior(uniform[:PRIOR_UNIFORMS], bound, model)
-    radius = -sensing[:, 1] * (jnp.log1p(-uniform[0]) + jnp.log1p(-uniform[1]))
-    angle = 2 * jnp.pi * uniform[PRIOR_UNIFORMS]
+    exponentials of the mean detection length (the shape of the chance's pull over the plane), clipped
+    to the search area.  From ``uniform`` (``SEED_UNIFORMS``, n) draws."""
+    particles, heading, step = prior(uniform[:4], bound, model)
+    length = sum(model.detect_lengths_m) / LENGTH_POINTS
+    radius = -length * (jnp.log1p(-uniform[0]) + jnp.log1p(-uniform[1]))
+    angle = 2 * jnp.pi * uniform[4]
     near = jnp.clip(pos + radius[:, None] * jnp.stack([jnp.cos(angle), jnp.sin(angle)], axis=-1), -bound, bound)
-    return jnp.where(detected > 0.5, near, particles), heading, step, sensing
+    return jnp.where(detected > 0.5, near, particles), heading, step
 
 
 def advance(
@@ -529,25 +464,19 @@ def advance(
     ``[-bound, bound]^2`` of ``pos``'s frame, a walking one turning back at
     its edge as the task's does, and a hypothesis outside it is ruled out.
 
-    With detections the weight is the reading's Bernoulli likelihood under each hypothesis's own
-    sensing (``detection_log_likelihood``, what is in sight from ``depth_m``), the jitter's cap
+    With detections the weight is the reading's Bernoulli likelihood
+    (``detection_log_likelihood``, what is in sight from ``depth_m``), the jitter's cap
     ``DETECTION_JITTER_M``, and the fresh share is drawn from the prior after a miss and near
-    the drone after a detection (``_fresh_after_detection``).  A resampling carries each hypothesis's
-    sensing with its position and jitters it by ``SENSING_JITTER_SHARE`` of the task's range.
+    the drone after a detection (``_fresh_after_detection``).
     """
     _needs_bound(bound, model)
     cfg = model.config
     n = belief.particles.shape[0]
     bandwidth = n ** (-1 / 6)
     fresh = round(n * RESEED_SHARE)
-    senses = belief.sensing is not None
-    # Rows of ``normal``: the turn of each walk, the jitter along x and y, the spread of the steps, the
-    # fresh ring's noise (range), the jitter of the sensing (detections, per hypothesis).
-    fresh_uniforms = FRESH_UNIFORMS if model.detects else SEED_UNIFORMS
-    sensing_normals = len(SENSING_FIELDS) * n if senses else 0
-    normal, uniform = _draws(key, 4 * n + fresh + sensing_normals, 1 + fresh_uniforms * fresh)
-    turn, jitter_xy, step_spread = normal[:n], normal[n : 3 * n], normal[3 * n : 4 * n]
-    ring_noise, sensing_spread = normal[4 * n : 4 * n + fresh], normal[4 * n + fresh :]
+    # Rows of ``normal``: the turn of each walk, the jitter along x and y, the spread of the steps.
+    normal, uniform = _draws(key, 4 * n + fresh, 1 + SEED_UNIFORMS * fresh)
+    turn, jitter_xy, step_spread, ring_noise = normal[:n], normal[n : 3 * n], normal[3 * n : 4 * n], normal[4 * n :]
     log_signal = jnp.log(jnp.maximum(signal, 1e-9))
 
     particles, heading, step = belief.particles, belief.heading, belief.step
@@ -563,9 +492,8 @@ def advance(
             heading = jnp.where(outside, heading + jnp.pi, heading)
             particles = jnp.clip(particles, -bound, bound)
     if model.detects:
-        seen = visible(particles, pos, depth_m, model)
-        chance = hit_chances(particles, pos, altitude, seen, model, belief.sensing)
-        likelihood = detection_log_likelihood(signal, chance)
+        seen = visible(particles, pos, depth_m, cfg)
+        likelihood = detection_log_likelihood(signal, hit_chances(particles, pos, altitude, seen, model))
     else:
         d = jnp.sqrt(jnp.sum((particles - pos) ** 2, axis=-1) + (altitude - cfg.source_height_m) ** 2)
         predicted = jnp.log(signal_strength(d, cfg.signal_gain, cfg.signal_offset))
@@ -582,18 +510,14 @@ def advance(
     most_jitter = DETECTION_JITTER_M if model.detects else MOST_JITTER_M
     jitter = jnp.clip(bandwidth * std, 0.02, most_jitter) * jitter_xy.reshape(n, 2)
     # One gather of every per-particle quantity: under vmap each gather is a loop of its own.
-    carried = [particles, heading[:, None], step[:, None]] + ([belief.sensing] if senses else [])
-    kept = jnp.concatenate(carried, axis=-1)[picked]
+    kept = jnp.concatenate([particles, heading[:, None], step[:, None]], axis=-1)[picked]
     if fresh:
-        ring_uniform = uniform[1:].reshape(fresh_uniforms, fresh)
+        ring_uniform = uniform[1:].reshape(SEED_UNIFORMS, fresh)
         if model.detects:
-            ring, ring_heading, ring_step, ring_sensing = _fresh_after_detection(
-                ring_uniform, signal, pos, bound, model
-            )
+            ring, ring_heading, ring_step = _fresh_after_detection(ring_uniform, signal, pos, bound, model)
         else:
             ring, ring_heading, ring_step = _seeded(ring_noise, ring_uniform, log_signal, pos, altitude, model)
-        new = [ring, ring_heading[:, None], ring_step[:, None]] + ([ring_sensing] if senses else [])
-        kept = jnp.concatenate([kept, jnp.concatenate(new, -1)])
+        kept = jnp.concatenate([kept, jnp.concatenate([ring, ring_heading[:, None], ring_step[:, None]], -1)])
     drawn = kept[:, :2] + jitter
     particles = jnp.where(resample, drawn if bound is None else jnp.clip(drawn, -bound, bound), particles)
     heading = jnp.where(resample, kept[:, 2], heading)
@@ -601,13 +525,8 @@ def advance(
         lo, hi = model.step_m
         spread_step = 0.02 * (hi - lo) * step_spread
         step = jnp.where(resample, jnp.clip(kept[:, 3] + spread_step, lo, hi), step)
-    sensing = belief.sensing
-    if senses:
-        low, high = (jnp.asarray(ends, jnp.float32) for ends in zip(*model.sensing_ranges, strict=True))
-        spread_sensing = SENSING_JITTER_SHARE * (high - low) * sensing_spread.reshape(n, -1)
-        sensing = jnp.where(resample, jnp.clip(kept[:, 4:] + spread_sensing, low, high), sensing)
     log_weights = jnp.where(resample, -jnp.log(n), log_weights)
-    return Belief(particles, log_weights, belief.count + 1, heading, step, sensing)
+    return Belief(particles, log_weights, belief.count + 1, heading, step)
 
 
 def _seeded(normal, uniform, log_signal, pos, altitude, model: SensorModel):

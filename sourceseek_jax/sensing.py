@@ -53,9 +53,8 @@ def detection_probability(distance_m: jax.Array, p0, length_m) -> jax.Array:
 
 def detection_chance(close: jax.Array, visible: jax.Array, false_alarm_rate) -> jax.Array:
     """The chance of a reading of 1: a detection of the person in sight (``close``, from
-    ``detection_probability``, times ``visible``: whether, or the chance that, they are in sight) or,
-    failing that, a false alarm."""
-    seen = close * visible
+    ``detection_probability``; 0 where not ``visible``) or, failing that, a false alarm."""
+    seen = jnp.where(visible, close, 0.0)
     return seen + (1.0 - seen) * false_alarm_rate
 
 

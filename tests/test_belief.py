@@ -1,6 +1,5 @@
 """belief: the particle filter's sensor model, its resampling, and the env's belief term."""
 
-import dataclasses
 import functools
 import math
 
@@ -17,7 +16,7 @@ from sourceseek_jax.actions import DIRECTIONS, HORIZONTAL
 from sourceseek_jax.belief import sensor_log_likelihood, systematic_resample
 from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.env import SourceSeekEnv
-from sourceseek_jax.sensing import detection_chance, detection_probability, signal_strength
+from sourceseek_jax.sensing import signal_strength
 
 
 def _normal_log_pdf(x, std):
@@ -336,20 +335,13 @@ _DETECTION_MODEL = belief_lib.SensorModel.of(_DETECTING)
 
 
 def test_visibility_comes_from_the_first_trunk_the_depth_ring_sees_in_each_sector():
-    cfg = dataclasses.replace(_DETECTING, num_trees=120, arena_size_m=(30.0, 100.0))
-    model = belief_lib.SensorModel.of(cfg)
+    cfg = _DETECTING
     depth = np.full(cfg.depth_azimuths, cfg.depth_max_range_m, np.float32)
     depth[0] = 3.0  # a trunk 3 m along +x; the sector of +y is clear out to the ring's range
-    particles = jnp.array([[2.0, 0.0], [5.0, 0.3], [0.0, 5.0], [0.0, 40.0], [0.0, 10.0 + 50.0]])
-    seen = np.asarray(belief_lib.visible(particles, jnp.zeros(2), jnp.asarray(depth), model))
-    # Beyond the ring's 10 m, the chance that no trunk of the forest's density (120 of mean radius
-    # 0.275 m in 100 m x 100 m) stands on the rest of the line: exp(-2 0.275 120 / 100^2 per m).
-    loss = 2 * 0.275 * 120 / 100**2
-    np.testing.assert_allclose(seen, [1, 0, 1, math.exp(-30 * loss), math.exp(-50 * loss)], rtol=1e-5)
-    assert 0.75 < seen[3] < 0.9 and seen[4] < seen[3]
-    assert belief_lib.visible(particles, jnp.zeros(2), None, model).tolist() == [1.0] * 5
-    # A forest without trunks hides nobody beyond the ring.
-    assert belief_lib.visible(particles, jnp.zeros(2), jnp.asarray(depth), _DETECTION_MODEL).tolist()[3:] == [1, 1]
+    particles = jnp.array([[2.0, 0.0], [5.0, 0.3], [0.0, 5.0], [0.0, 40.0]])
+    seen = belief_lib.visible(particles, jnp.zeros(2), jnp.asarray(depth), cfg)
+    assert seen.tolist() == [True, False, True, True]
+    assert belief_lib.visible(particles, jnp.zeros(2), None, cfg).tolist() == [True] * 4
 
 
 def test_a_miss_lowers_the_weight_of_the_hypotheses_near_the_drone_and_a_hit_raises_it():
@@ -438,103 +430,5 @@ def test_space_aware_infotaxis_heads_for_the_nearer_mass_when_the_entropy_ties()
     belief = _belief_of(*_belief_at(points))
     height = jnp.float32(_DETECTING.source_height_m)
     outcomes = belief_lib.lookahead_outcomes(belief, jnp.zeros(2), height, _DETECTION_MODEL, None, 0.4)
-    values = np.asarray(belief_lib.space_aware_values(belief, outcomes, _DETECTION_MODEL, jnp.float32(40.0)))
+    values = np.asarray(belief_lib.space_aware_values(belief, outcomes, _DETECTION_MODEL))
     assert DIRECTIONS[HORIZONTAL[int(np.argmin(values))], 0] > 0.5
-
-
-def test_space_aware_infotaxis_value_by_hand_with_the_entropy_over_the_world_s_cells():
-    points = np.array([[1.0, 1.0], [1.1, 1.1], [5.0, 1.0], [-3.0, 2.0]], np.float32)
-    bound = 10.0
-    # Cells of one 0.4 m step from -10 m: the first two points share cell (27, 27), the others have their own.
-    cells = [[0, 1], [2], [3]]
-    even, after_hit = np.full(4, 0.25), np.array([0.7, 0.1, 0.1, 0.1])
-    weights = np.stack([np.stack([even, after_hit])] * 4)  # (4 headings, miss / hit, 4)
-    ahead = 0.4 * DIRECTIONS[HORIZONTAL, :2]
-    hit, found = np.array([0.1, 0.2, 0.3, 0.4]), np.array([0.0, 0.5, 0.0, 0.0])
-    outcomes = {"weights": weights, "ahead": ahead, "hit": hit, "found": found}
-    outcomes = {name: jnp.asarray(value, jnp.float32) for name, value in outcomes.items()}
-    belief = _belief_of(points, np.float32(even))
-    values = np.asarray(belief_lib.space_aware_values(belief, outcomes, _DETECTION_MODEL, jnp.float32(bound)))
-
-    def by_hand(w, at):
-        entropy = _hand_entropy([sum(w[i] for i in cell) for cell in cells])
-        distance = sum(wi * (abs(p[0] - at[0]) + abs(p[1] - at[1])) / 0.4 for wi, p in zip(w, points, strict=True))
-        return math.log2(max(distance + 2 ** (entropy - 1) - 0.5, 1.0))
-
-    for k in range(4):
-        expected = (1 - found[k]) * ((1 - hit[k]) * by_hand(even, ahead[k]) + hit[k] * by_hand(after_hit, ahead[k]))
-        np.testing.assert_allclose(values[k], expected, rtol=1e-5)
-    # The even belief's entropy over the cells is 1.5 bits (1/2, 1/4, 1/4), not its particles' 2.
-    np.testing.assert_allclose(belief_lib.cell_entropy_bits(jnp.asarray(points), jnp.asarray(even, jnp.float32),
-                                                            jnp.float32(bound), 0.4), 1.5, rtol=1e-6)  # fmt: skip
-
-
-def test_after_a_resampling_a_tight_cloud_scores_lower_than_a_wide_one_about_the_same_place():
-    # 64 hypotheses of equal weight about (6, 0): within one 0.4 m cell, or on a 5 m-wide grid around it.
-    n = 64
-    grid = np.stack(np.meshgrid(np.linspace(-5, 5, 8), np.linspace(-5, 5, 8)), -1).reshape(n, 2)
-    tight = _belief_of(*_belief_at(np.array([6.05, 0.05]) + 0.04 * grid / 5))
-    wide = _belief_of(*_belief_at(np.array([6.0, 0.0]) + grid))
-    height, bound = jnp.float32(_DETECTING.source_height_m), jnp.float32(40.0)
-    scores = {}
-    for name, belief in (("tight", tight), ("wide", wide)):
-        entropy = belief_lib.cell_entropy_bits(belief.particles, jnp.exp(belief.log_weights), bound, 0.4)
-        outcomes = belief_lib.lookahead_outcomes(belief, jnp.zeros(2), height, _DETECTION_MODEL, None, 0.4)
-        scores[name] = (
-            float(entropy),
-            np.asarray(belief_lib.space_aware_values(belief, outcomes, _DETECTION_MODEL, bound)),
-        )
-    assert scores["tight"][0] == 0.0 and scores["wide"][0] == pytest.approx(6.0)
-    assert np.all(scores["tight"][1] < scores["wide"][1])
-
-
-#: The sensing test's task: a standing person, no trunks, wide ranges of the three sensing fields.
-_SENSING_TASK = EnvConfig(
-    sensor="detections", observe_position=True, num_trees=0, source_speed_mps=(0.0, 0.0),
-    detect_p0=(0.5, 0.95), detect_length_m=(4.0, 16.0), false_alarm_rate=(0.0, 0.2),
-)  # fmt: skip
-
-
-@functools.partial(jax.jit, static_argnums=2)
-def _sensing_error_after_a_search(truth, key, readings):
-    """Each sensing field's mean squared error from the world's own ``truth`` (3,) (detection chance at the
-    person, detection length, false-alarm rate) under the filter's prior and after ``readings`` readings
-    taken around a person at the origin of a 25 m search area, from 2, 5, 10, 20 and 40 m in eight
-    directions, each drawn with ``truth``: (prior (3,), posterior (3,))."""
-    model = belief_lib.SensorModel.of(_SENSING_TASK)
-    bound, height = jnp.float32(25.0), jnp.float32(_SENSING_TASK.source_height_m)
-    angles = 2 * jnp.pi * jnp.arange(8) / 8
-    ring = jnp.stack([jnp.cos(angles), jnp.sin(angles)], -1)
-    places = jnp.concatenate([r * ring for r in (2.0, 5.0, 10.0, 20.0, 40.0)])  # (40, 2)
-    k_first, k_steps = jax.random.split(key)
-    belief = belief_lib.seed(1024, k_first, places[0], height, jnp.float32(0.0), model, bound)
-
-    def read(belief, inputs):
-        t, k = inputs
-        k_reading, k_filter = jax.random.split(k)
-        pos = places[t % places.shape[0]]
-        d = jnp.sqrt(jnp.sum(pos**2))
-        chance = detection_chance(detection_probability(d, truth[0], truth[1]), True, truth[2])
-        signal = (jax.random.uniform(k_reading) < chance).astype(jnp.float32)
-        return belief_lib.advance(belief, k_filter, pos, height, signal, model, bound), None
-
-    steps = jnp.arange(1, readings)
-    prior_error = jnp.mean((belief.sensing - truth) ** 2, axis=0)
-    belief, _ = jax.lax.scan(read, belief, (steps, jax.random.split(k_steps, readings - 1)))
-    return prior_error, jnp.exp(belief.log_weights) @ (belief.sensing - truth) ** 2
-
-
-@pytest.mark.slow
-@settings(max_examples=4)
-@given(
-    p0=st.floats(0.5, 0.95),
-    length=st.floats(4.0, 16.0),
-    false_alarm=st.floats(0.0, 0.2),
-    seed=st.integers(0, 2**16),
-)
-def test_the_hypotheses_sensing_concentrates_on_the_world_s_own_over_a_long_search(p0, length, false_alarm, seed):
-    truth = jnp.asarray([p0, length, false_alarm], jnp.float32)
-    keys = jax.random.split(jax.random.key(seed), 3)
-    prior, posterior = map(np.asarray, jax.vmap(_sensing_error_after_a_search, (None, 0, None))(truth, keys, 3000))
-    # Each field's squared error about the world's value, over three searches: under half the prior's.
-    assert np.all(np.mean(posterior / prior, axis=0) < 0.5), (posterior / prior, truth)

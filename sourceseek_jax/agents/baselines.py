@@ -323,7 +323,7 @@ def particle_filter_policy(
     filter is the Bernoulli one (``belief``'s module doc) and the gains are infotaxis's.
     """
 
-    def rule(belief, pos, altitude, depth, free, model, bound):
+    def rule(belief, pos, altitude, depth, free, model):
         gains = belief_lib.probe_gains(belief, pos, altitude, model, depth)
         return steering.seeking(belief_lib.mean(belief) - pos, gains, free, info_weight)
 
@@ -334,8 +334,7 @@ def filter_searcher(
     config: EnvConfig, rule, num_particles: int = 512, explore_steps: int = 3, task: EnvConfig | None = None
 ) -> FunctionPolicy:
     """A searcher that keeps its own particle filter (``particle_filter_policy``'s) and flies the slot
-    of ``HORIZONTAL`` that ``rule(belief, pos, altitude, depth_m, free, model, bound)`` gives (``bound``: the
-    search area's half side, ``search_bound``).
+    of ``HORIZONTAL`` that ``rule(belief, pos, altitude, depth_m, free, model)`` gives.
 
     With the range sensor it explores first, along one heading and then the perpendicular one for
     ``explore_steps`` steps each; with detections its prior covers the search area, and the rule
@@ -350,7 +349,7 @@ def filter_searcher(
         return ParticleMemory(
             pos=jnp.zeros(2),
             velocity=jnp.zeros(2),
-            belief=belief_lib.empty(num_particles, model),
+            belief=belief_lib.empty(num_particles),
             heading=jax.random.randint(key, (), 0, 4),
         )
 
@@ -363,7 +362,7 @@ def filter_searcher(
         new = ParticleMemory(pos, velocity, belief, memory.heading)
 
         free = free_headings(obs, config)
-        chosen = rule(belief, pos, altitude, depth, free, model, bound)
+        chosen = rule(belief, pos, altitude, depth, free, model)
         if model.detects:
             return steering.holding_altitude(horizontal[chosen], altitude, config), new
         explore = _exploring(memory.heading, belief.count, explore_steps, free)
@@ -380,7 +379,7 @@ def infotaxis_policy(config: EnvConfig, num_particles: int = 512, task: EnvConfi
     if not config.detects:
         raise ValueError("infotaxis weighs detections: sensor must be detections")
 
-    def rule(belief, pos, altitude, depth, free, model, bound):
+    def rule(belief, pos, altitude, depth, free, model):
         gains = belief_lib.probe_gains(belief, pos, altitude, model, depth)
         return steering.infotactic(gains, free, belief_lib.mean(belief) - pos)
 
@@ -397,9 +396,9 @@ def space_aware_infotaxis_policy(
     if not config.detects:
         raise ValueError("space-aware infotaxis weighs detections: sensor must be detections")
 
-    def rule(belief, pos, altitude, depth, free, model, bound):
+    def rule(belief, pos, altitude, depth, free, model):
         outcomes = belief_lib.lookahead_outcomes(belief, pos, altitude, model, depth, config.step_length_m)
-        values = belief_lib.space_aware_values(belief, outcomes, model, bound)
+        values = belief_lib.space_aware_values(belief, outcomes, model)
         return steering.infotactic(belief_lib.scaled_low(values), free, belief_lib.mean(belief) - pos)
 
     return filter_searcher(config, rule, num_particles, task=task)
@@ -432,7 +431,7 @@ def sweep_policy(config: EnvConfig, num_particles: int = 512, task: EnvConfig | 
     if not config.detects:
         raise ValueError("the sweep's lanes are set by the detection length: sensor must be detections")
     base = filter_searcher(
-        config, lambda belief, pos, altitude, depth, free, model, bound: jnp.int32(0), num_particles, task=task
+        config, lambda belief, pos, altitude, depth, free, model: jnp.int32(0), num_particles, task=task
     )
     lay = observation.layout(config)
     horizontal = jnp.asarray(HORIZONTAL)
