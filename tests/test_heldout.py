@@ -5,11 +5,20 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sourceseek_jax.agents.baselines import baseline_policies
+from sourceseek_jax.agents.baselines import baseline_policies, particle_filter_policy
 from sourceseek_jax.agents.policy import what_it_sees
 from sourceseek_jax.config import EnvConfig
 from sourceseek_jax.env import SourceSeekEnv
-from sourceseek_jax.heldout import SPLITS, by_condition, eval_keys, fly_all, rollout, summarize, wilson_interval
+from sourceseek_jax.heldout import (
+    SPLITS,
+    by_condition,
+    eval_keys,
+    fly_all,
+    policy_streams,
+    rollout,
+    summarize,
+    wilson_interval,
+)
 
 
 @pytest.mark.float_sensitive
@@ -195,19 +204,25 @@ def test_the_recorded_belief_is_the_one_each_step_chose_by():
     env = SourceSeekEnv(cfg)
     policies = baseline_policies(cfg)
     keys = eval_keys("val", 0, 3)
-    chosen = {n: policies[n] for n in ("oracle", "belief", "particle_filter")}
+    # A filter searcher of 512 particles beside the onboard filter's 64 (as the table's searchers keep 64).
+    chosen = {
+        "oracle": policies["oracle"],
+        "belief": policies["belief"],
+        "particle_filter": particle_filter_policy(cfg),
+    }
     flown = fly_all(env, chosen, keys, record_path=True, record_belief=True)
     filter_rec, onboard_rec = flown["particle_filter"], flown["belief"]
     assert filter_rec["belief_particles"].shape == (13, 3, 512, 2)
     assert np.all(np.isnan(flown["oracle"]["belief_particles"])) and not np.any(flown["oracle"]["belief_weights"] > 0)
 
-    pf = policies["particle_filter"]
+    pf = chosen["particle_filter"]
 
     @jax.jit  # one program: op by op the reset and the filter's first reading compile hundreds
     def first_step(keys):
         starts = jax.vmap(env.reset)(keys)
-        memory = jax.vmap(pf.init)(jax.vmap(lambda k: jax.random.fold_in(k, 2))(keys))
-        act_keys = jax.vmap(lambda k: jax.random.fold_in(jax.random.fold_in(k, 1), 0))(keys)
+        policy_keys, memory_keys = jax.vmap(policy_streams)(keys)
+        memory = jax.vmap(pf.init)(memory_keys)
+        act_keys = jax.vmap(lambda k: jax.random.fold_in(k, 0))(policy_keys)
         _, memory = jax.vmap(pf.act)(memory, starts.obs, act_keys)
         return starts, memory
 

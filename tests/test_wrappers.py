@@ -82,4 +82,12 @@ def test_resets_in_rounds_agree_with_one_round(env, worlds):
     (a, done_a), (b, _) = rollout(step_few), rollout(step_every)
     assert few.reset_budget == 4 and done_a.max() > 4 and done_a.min() <= 4  # one round and several were taken
     chex.assert_trees_all_equal(jax.random.key_data(a.key), jax.random.key_data(b.key))
-    chex.assert_trees_all_equal(a.replace(key=None), b.replace(key=None))
+    # The same worlds, reset in the same steps: every count, flag and key alike.  The floats agree but for
+    # their last bits: the two wrappers compile two programs (a reset of 4 worlds in a loop, and of 64), and
+    # XLA may fuse and round the physics differently in each (since 8f6a504's keys a few entries differ by
+    # 4e-7 and, after 12 steps of the flight, 1e-5 relative; with the earlier keys none did).
+    exact = lambda x: not jnp.issubdtype(x.dtype, jnp.floating)  # noqa: E731
+    floats_a, floats_b = (jax.tree.map(lambda x: x if not exact(x) else None, s.replace(key=None)) for s in (a, b))
+    others_a, others_b = (jax.tree.map(lambda x: x if exact(x) else None, s.replace(key=None)) for s in (a, b))
+    chex.assert_trees_all_equal(others_a, others_b)
+    chex.assert_trees_all_close(floats_a, floats_b, rtol=1e-4, atol=1e-6)
