@@ -6,8 +6,7 @@ prints, for each policy, three markdown tables:
 
 * the timeout rate in three equal-width bins of each condition the worlds drew differently, and of the
   start distance;
-* the share of worlds not yet found by each fraction of their own cap (the episode's step limit,
-  ``EnvConfig.horizon_path_m`` of the start distance in steps, at most ``max_episode_steps``);
+* the share of worlds not yet found by each fraction of their own cap (the episode's step limit, ``cap``);
 * of the timeouts, how many ended with the belief's weight within 10 m of the person
   (``belief_near_person``) below 0.1 (the filter had lost the person) or at least 0.5 (it held them, and
   the searcher had not gone where it pointed), and their median final distance.
@@ -17,26 +16,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from sourceseek_jax.errors import UsageError  # noqa: E402
-from sourceseek_jax.runs import load_run_config  # noqa: E402
-
 BINS = 3
 FRACTIONS = (0.25, 0.5, 0.75, 1.0)
 LOST, HELD = 0.1, 0.5
-
-
-def caps(start_distance_m: np.ndarray, env) -> np.ndarray:
-    """Each world's step limit, as ``SourceSeekEnv.reset`` sets it."""
-    steps = [math.ceil(env.horizon_path_m(d) / env.step_length_m) for d in start_distance_m]
-    return np.minimum(np.asarray(steps), env.max_episode_steps)
 
 
 def by_condition(worlds: dict) -> list[str]:
@@ -57,8 +44,8 @@ def by_condition(worlds: dict) -> list[str]:
     return rows
 
 
-def toward_the_cap(worlds: dict, env) -> str:
-    cap = caps(np.asarray(worlds["start_distance_m"]), env)
+def toward_the_cap(worlds: dict) -> str:
+    cap = np.asarray(worlds["cap"])
     found = np.asarray(worlds["outcome"]) == "found"
     steps = np.asarray(worlds["steps"])
     return " | ".join(f"{np.mean(~(found & (steps <= f * cap))):.3f}" for f in FRACTIONS)
@@ -85,8 +72,9 @@ def main(argv=None) -> int:
     try:
         report = json.loads(Path(args.report).read_text())
         policies = report["policies"]
-        env = load_run_config(report["run"]).env
-    except (OSError, ValueError, KeyError, UsageError) as err:
+        for row in policies.values():
+            row["per_world"]["cap"]  # noqa: B018 (a report of an earlier version has none)
+    except (OSError, ValueError, KeyError, TypeError) as err:
         print(f"timeouts: error: {args.report}: not an eval.json with per-world records ({err})", file=sys.stderr)
         return 2
     wanted = [p for p in args.policies.split(",") if p] or list(policies)
@@ -103,7 +91,7 @@ def main(argv=None) -> int:
     print("\n### not found by a fraction of each world's cap\n")
     print("| policy | " + " | ".join(f"{f:g} cap" for f in FRACTIONS) + " |\n" + "|---" * (len(FRACTIONS) + 1) + "|")
     for name in wanted:
-        print(f"| {name} | {toward_the_cap(policies[name]['per_world'], env)} |")
+        print(f"| {name} | {toward_the_cap(policies[name]['per_world'])} |")
     print("\n### the timeouts: the belief's weight within 10 m of the person at the end\n")
     print(
         f"| policy | timeouts | < {LOST} (lost) | >= {HELD} (held) | median final distance, m |\n|---|---|---|---|---|"

@@ -133,10 +133,11 @@ def _found(outcome) -> np.ndarray:
 
 
 def per_world(result: dict) -> dict:
-    """The records eval.json keeps of every world, in world order: ``outcome`` (by name), ``steps``,
-    ``start_distance_m``, where it ended ``final_distance_m`` from the person with ``belief_near_person`` of its
-    belief near them (None for a policy that says no belief), and the world's draw of each range field
-    (``conditions/<field>``), so that where searches are given up can be read by condition."""
+    """The records eval.json keeps of every world, in world order: ``outcome`` (by name), ``steps``, the
+    episode's step limit ``cap``, ``start_distance_m``, where it ended ``final_distance_m`` from the person
+    with ``belief_near_person`` of its belief near them (None for a policy that says no belief), and the
+    world's draw of each range field (``conditions/<field>``), so that where searches are given up can be
+    read by condition."""
 
     def rounded(values):
         return [None if np.isnan(v) else round(float(v), 4) for v in np.asarray(values, np.float64)]
@@ -146,6 +147,8 @@ def per_world(result: dict) -> dict:
         "steps": [int(s) for s in np.asarray(result["steps"])],
         "start_distance_m": [round(float(d), 3) for d in np.asarray(result["start_distance_m"])],
     }
+    if "cap" in result:
+        records["cap"] = [int(c) for c in np.asarray(result["cap"])]
     more = ["final_distance_m", "belief_near_person", *sorted(k for k in result if k.startswith("conditions/"))]
     return records | {name: rounded(result[name]) for name in more if name in result}
 

@@ -55,6 +55,8 @@ def test_eval_json_schema(tiny_run, tmp_path, capsys):
         # Where each search ended, and the world it was: a found world ended within the goal radius.
         for outcome, distance in zip(worlds["outcome"], worlds["final_distance_m"], strict=True):
             assert distance >= 0 and (outcome != "found" or distance < 2.0)
+        for outcome, steps, cap in zip(worlds["outcome"], worlds["steps"], worlds["cap"], strict=True):
+            assert steps == cap if outcome == "timed_out" else steps <= cap
         assert len(worlds["conditions/arena_size_m"]) == 20
     for name in ("particle_filter", "random"):
         near = report["policies"][name]["per_world"]["belief_near_person"]

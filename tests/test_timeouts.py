@@ -4,19 +4,15 @@ import importlib.util
 import json
 from pathlib import Path
 
-from sourceseek_jax.config import Config, EnvConfig, TrainConfig
-from sourceseek_jax.runs import write_config
-
 _SPEC = importlib.util.spec_from_file_location("timeouts", Path(__file__).parents[1] / "scripts" / "timeouts.py")
 timeouts = importlib.util.module_from_spec(_SPEC)
 _SPEC.loader.exec_module(timeouts)
 
 
 def _report(tmp_path):
-    # 0.4 m steps, k = 3, 20 s of search at 2 m/s: a start 10 m off allows ceil((30 + 40) / 0.4) = 175 steps.
-    env = EnvConfig(search_time_s=20.0, max_episode_steps=400)
-    write_config(tmp_path, Config(env=env, train=TrainConfig()))
+    # Each world's step limit 175 (a start 10 m off: ceil((3 x 10 m + 20 s x 2 m/s) / 0.4 m)).
     worlds = {
+        "cap": [175] * 6,
         "outcome": ["found", "found", "timed_out", "timed_out", "crashed", "found"],
         "steps": [40, 150, 175, 175, 12, 100],
         "start_distance_m": [10.0, 10.0, 10.0, 10.0, 10.0, 10.0],
@@ -24,7 +20,7 @@ def _report(tmp_path):
         "belief_near_person": [1.0, 0.9, 0.05, 0.8, 0.3, 1.0],
         "conditions/detect_p0": [0.6, 0.7, 0.65, 0.9, 0.95, 0.8],
     }
-    report = {"run": str(tmp_path), "policies": {"infotaxis": {"per_world": worlds}}}
+    report = {"policies": {"infotaxis": {"per_world": worlds}}}
     path = tmp_path / "eval.json"
     path.write_text(json.dumps(report))
     return path
