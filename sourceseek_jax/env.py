@@ -37,6 +37,7 @@ def streams(key: jax.Array, names: tuple[str, ...]) -> dict[str, jax.Array]:
     """One key per name of ``names``, split from ``key``."""
     return dict(zip(names, jax.random.split(key, len(names)), strict=True))
 
+
 #: What ``step`` reports of a world besides its weighted task reward terms (``reward/<name>``).
 OUTCOME_METRICS = (
     "distance_m",

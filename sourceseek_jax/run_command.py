@@ -187,8 +187,8 @@ def add_run_flags(parser, split_help: str) -> None:
         "--checkpoint",
         choices=("best", "latest"),
         default=None,
-        help="the checkpoint of the epoch with the best validation, the fewest search steps (default, where the run validated: "
-        "chosen on val worlds), or the newest (default where it never validated)",
+        help="the checkpoint of the epoch with the best validation, the fewest search steps (default, where "
+        "the run validated: chosen on val worlds), or the newest (default where it never validated)",
     )
     parser.add_argument("--split", choices=tuple(SPLITS), default="val", help=split_help)
     parser.add_argument("--eval-seed", type=int, default=0, help="seed of the held-out worlds (default: 0)")

@@ -270,8 +270,8 @@ def _loop(
     checkpoints every ``checkpoint_every_epochs``, at the end, on a Ctrl-C
     and on reaching the target.  ``checkpointers`` is (those, the best's or None): a validation
     whose search steps (``make_validation``: finding more people, and sooner) are fewer than every
-    earlier one's of the run (with ``--num-seeds``, their mean) also saves the carry as the best.  A non-finite epoch is neither
-    logged nor saved.
+    earlier one's of the run (with ``--num-seeds``, their mean) also saves the carry as the best.  A
+    non-finite epoch is neither logged nor saved.
     """
     cfg = trainer.config.train
     checkpointer, best = checkpointers

@@ -131,7 +131,9 @@ def test_the_learning_curve_is_the_greedy_agent_on_the_first_validation_worlds()
     assert (success, collision) == (row["success_rate"], row["collision_rate"])
     # Steps to find over every world, one not found counting its step limit (the same worlds' records).
     worlds = row["per_world"]
-    caps = [25 if outcome != "found" else steps for outcome, steps in zip(worlds["outcome"], worlds["steps"])]
+    caps = [
+        25 if outcome != "found" else steps for outcome, steps in zip(worlds["outcome"], worlds["steps"], strict=True)
+    ]
     assert search_steps == pytest.approx(np.mean(caps), rel=1e-5)
     assert 0 < collision < 1
 
