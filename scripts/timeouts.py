@@ -21,7 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-BINS = 3
+from sourceseek_jax.heldout import CONDITION_BINS as BINS
+from sourceseek_jax.heldout import equal_bins
+
 FRACTIONS = (0.25, 0.5, 0.75, 1.0)
 LOST, HELD = 0.1, 0.5
 
@@ -34,8 +36,7 @@ def by_condition(worlds: dict) -> list[str]:
         values = np.asarray(worlds[field], np.float64)
         if values.min() == values.max():
             continue
-        edges = np.linspace(values.min(), values.max(), BINS + 1)
-        which = np.clip(np.searchsorted(edges, values, side="right") - 1, 0, BINS - 1)
+        edges, which = equal_bins(values, BINS)
         cells = [
             f"{edges[b]:.3g}-{edges[b + 1]:.3g}: {timeout[which == b].mean():.3f} ({int(np.sum(which == b))})"
             for b in range(BINS)

@@ -200,6 +200,12 @@ def summarize(result: dict) -> dict:
     return row
 
 
+def equal_bins(values: np.ndarray, bins: int = CONDITION_BINS) -> tuple[np.ndarray, np.ndarray]:
+    """``bins`` equal-width bins over ``values``' range: the (bins + 1,) edges, and each value's bin."""
+    edges = np.linspace(values.min(), values.max(), bins + 1)
+    return edges, np.clip(np.searchsorted(edges, values, side="right") - 1, 0, bins - 1)
+
+
 def by_condition(result: dict) -> dict:
     """Success and collision rates in equal-width bins of each range field the worlds drew differently.
 
@@ -213,8 +219,7 @@ def by_condition(result: dict) -> dict:
         values = np.asarray(result.get(f"conditions/{field}", []), np.float64)
         if values.size == 0 or values.min() == values.max():
             continue
-        edges = np.linspace(values.min(), values.max(), CONDITION_BINS + 1)
-        which = np.clip(np.searchsorted(edges, values, side="right") - 1, 0, CONDITION_BINS - 1)
+        edges, which = equal_bins(values)
         out[field] = [
             {
                 "low": float(edges[b]),
