@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from sourceseek_jax.heldout import CONDITION_BINS as BINS
-from sourceseek_jax.heldout import equal_bins
+from sourceseek_jax.heldout import NEAR_PERSON_M, equal_bins
 
 FRACTIONS = (0.25, 0.5, 0.75, 1.0)
 LOST, HELD = 0.1, 0.5
@@ -93,7 +93,7 @@ def main(argv=None) -> int:
     print("| policy | " + " | ".join(f"{f:g} cap" for f in FRACTIONS) + " |\n" + "|---" * (len(FRACTIONS) + 1) + "|")
     for name in wanted:
         print(f"| {name} | {toward_the_cap(policies[name]['per_world'])} |")
-    print("\n### the timeouts: the belief's weight within 10 m of the person at the end\n")
+    print(f"\n### the timeouts: the belief's weight within {NEAR_PERSON_M:g} m of the person at the end\n")
     print(
         f"| policy | timeouts | < {LOST} (lost) | >= {HELD} (held) | median final distance, m |\n|---|---|---|---|---|"
     )
